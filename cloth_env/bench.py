@@ -1,0 +1,75 @@
+"""`clothlift bench sim`: physics, rendering and generation throughput on this machine."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from cloth_env.camera import DepthCamera
+from cloth_env.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.generator import GeneratorConfig, apply_action, random_action
+from cloth_env.sim import ClothSim
+
+
+def bench_physics(grid_n: int, seconds: float = 1.0) -> dict[str, float]:
+    """Steps/s and real-time factor while a one-point grasp lifts the cloth and drags it in a circle."""
+    sim = ClothSim(ClothConfig(grid_n=grid_n))
+    sim.grasp(0, (0.1, 0.1))
+    sim.move({0: (0.1, 0.1, 0.3)}, 0.5)  # warm-up: the cloth hangs
+    dt, steps = sim.cloth.timestep, int(seconds / sim.cloth.timestep)
+    start = time.perf_counter()
+    for k in range(steps):
+        angle = 2 * np.pi * k * dt
+        sim.data.mocap_pos[0] = (0.1 * np.cos(angle), 0.1 * np.sin(angle), 0.3)
+        sim.step()
+    wall = time.perf_counter() - start
+    return {"steps_per_s": steps / wall, "real_time_factor": steps * dt / wall,
+            "max_edge_stretch": float(sim.edge_stretch().max())}
+
+
+def bench_depth(size: int, frames: int = 30) -> float:
+    """Depth frames per second at ``size`` x ``size`` of a crumpled cloth."""
+    scene = SceneConfig(camera=CameraConfig(width=size, height=size))
+    sim = ClothSim(scene)
+    camera = DepthCamera(sim.model, scene.camera)
+    camera.render(sim.data)
+    start = time.perf_counter()
+    for _ in range(frames):
+        camera.render(sim.data)
+    rate = frames / (time.perf_counter() - start)
+    camera.close()
+    return rate
+
+
+def bench_generation(samples: int = 12, seed: int = 0) -> dict[str, float]:
+    """Samples per second of one worker at the default generator config (physics + depth)."""
+    config = GeneratorConfig()
+    sim = ClothSim(config.scene)
+    camera = DepthCamera(sim.model, config.scene.camera)
+    rng = np.random.default_rng(seed)
+    settle, done, sim_time = [], 0, 0.0
+    start = time.perf_counter()
+    while done < samples:
+        sim.reset()
+        for _ in range(int(rng.integers(config.min_actions, config.max_actions + 1))):
+            settle.append(apply_action(sim, random_action(sim, config, rng), config))
+            camera.render(sim.data)
+            done += 1
+        sim_time += sim.time
+    wall = time.perf_counter() - start
+    return {"samples_per_s_per_worker": done / wall, "mean_settle_s": float(np.mean(settle)),
+            "simulated_s_per_sample": sim_time / done, "samples": done}
+
+
+def bench_sim(quick: bool = False) -> dict[str, Any]:
+    """All simulation figures as one JSON-able dictionary."""
+    seconds = 0.5 if quick else 2.0
+    result: dict[str, Any] = {}
+    for n in (21, 51):
+        result[f"physics_{n}x{n}"] = bench_physics(n, seconds if n == 21 else seconds / 4)
+    for size in (128, 1080):
+        result[f"depth_fps_{size}"] = bench_depth(size, 10 if quick or size > 512 else 50)
+    result.update(bench_generation(4 if quick else 16))
+    return result

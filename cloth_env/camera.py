@@ -1,0 +1,91 @@
+"""`DepthCamera`: metric depth (and RGB) of the scene from MuJoCo's offscreen renderer, headless."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from cloth_env.config import CameraConfig
+from cloth_env.gl_backend import DEBIAN_PACKAGES, RenderBackendError
+from cloth_env.scene import mujoco
+
+
+class DepthCamera:
+    """The top-down pinhole camera ``depth`` of the scene, rendered offscreen.
+
+    Pixel convention: pixel ``(v, u)`` (row, column) has its centre at image coordinates
+    ``(u + 0.5, v + 0.5)``; the camera looks along world -z with its x axis along world +x and its
+    y axis along world +y, so image columns grow with world x and image rows grow towards world -y.
+    Depth is float32 metres along the optical axis (planar depth, not ray length); a pixel that sees
+    nothing holds ``config.zfar``.
+
+    Args:
+        model: the compiled scene (see `cloth_env.scene.build_model`).
+        config: resolution, field of view, pose; must match the camera the model was built with.
+    """
+
+    def __init__(self, model: mujoco.MjModel, config: CameraConfig):
+        self.config = config
+        self._camera_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "depth")
+        if self._camera_id < 0:
+            raise ValueError("the model has no camera named 'depth'; build it with cloth_env.scene.build_model")
+        try:
+            self._renderer = mujoco.Renderer(model, height=config.height, width=config.width)
+        except Exception as err:  # MuJoCo raises several types for a missing GL platform
+            raise RenderBackendError(
+                f"MuJoCo could not open an offscreen OpenGL context ({type(err).__name__}: {err}). Install "
+                f"Mesa's software renderers with `apt-get install -y {DEBIAN_PACKAGES}` and use "
+                "MUJOCO_GL=egl (default) or MUJOCO_GL=osmesa.") from err
+        self._options = mujoco.MjvOption()
+        focal = 0.5 * config.height / np.tan(np.deg2rad(config.fovy_deg) / 2)
+        self.intrinsics = np.array([[focal, 0.0, config.width / 2], [0.0, focal, config.height / 2], [0, 0, 1]])
+        self.position = np.asarray(config.position, dtype=np.float64)
+        # Columns are the camera's optical-frame axes in world coordinates: x right (+x world),
+        # y down in the image (-y world), z forward along the view direction (-z world).
+        self.world_from_camera = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+
+    def render(self, data: mujoco.MjData) -> np.ndarray:
+        """Depth image ``(H, W)`` float32 metres of the current state of ``data``."""
+        self._renderer.enable_depth_rendering()
+        self._renderer.update_scene(data, camera=self._camera_id, scene_option=self._options)
+        depth = self._renderer.render()
+        self._renderer.disable_depth_rendering()
+        return np.minimum(depth, np.float32(self.config.zfar))
+
+    def render_rgb(self, data: mujoco.MjData) -> np.ndarray:
+        """Colour image ``(H, W, 3)`` uint8 from the same camera."""
+        self._renderer.update_scene(data, camera=self._camera_id, scene_option=self._options)
+        return self._renderer.render().copy()
+
+    def backproject(self, depth: np.ndarray) -> np.ndarray:
+        """World-frame points ``(H * W, 3)`` metres of a depth image ``(H, W)``, row-major pixel order."""
+        return backproject(depth, self.describe())
+
+    def describe(self) -> dict[str, Any]:
+        """Intrinsics and pose as plain JSON types (stored in dataset manifests)."""
+        k = self.intrinsics
+        return {"width": self.config.width, "height": self.config.height, "fx": float(k[0, 0]),
+                "fy": float(k[1, 1]), "cx": float(k[0, 2]), "cy": float(k[1, 2]), "fovy_deg": self.config.fovy_deg,
+                "pos": self.position.tolist(), "world_from_camera": self.world_from_camera.tolist(),
+                "znear": self.config.znear, "far": self.config.zfar}
+
+    def close(self) -> None:
+        self._renderer.close()
+
+
+def backproject(depth: np.ndarray, camera: dict[str, Any]) -> np.ndarray:
+    """Back-project a planar depth image ``(H, W)`` (m) into world points ``(H * W, 3)`` (m).
+
+    Args:
+        depth: planar depth along the optical axis.
+        camera: a `DepthCamera.describe` dictionary (as stored in a dataset manifest).
+    """
+    h, w = depth.shape
+    if (h, w) != (camera["height"], camera["width"]):
+        raise ValueError(f"depth is {h}x{w} but the camera renders {camera['height']}x{camera['width']}")
+    v, u = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5
+    z = depth.astype(np.float64)
+    local = np.stack([(u - camera["cx"]) * z / camera["fx"], (v - camera["cy"]) * z / camera["fy"], z], -1)
+    rotation = np.asarray(camera["world_from_camera"])
+    return (local.reshape(-1, 3) @ rotation.T + np.asarray(camera["pos"])).astype(np.float32)

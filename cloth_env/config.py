@@ -1,0 +1,113 @@
+"""Configuration dataclasses for the cloth scene, the simulator and the depth camera.
+
+All lengths are metres, times seconds, masses kilograms. The world frame has the table top at z = 0,
+z up, and the flat cloth centred at the origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class ClothConfig:
+    """The cloth, the table, the grippers and the physics options.
+
+    Material choice (the thesis' Blender cloth has no one-to-one MuJoCo mapping): the cloth is a
+    `flexcomp` grid whose edges are *equality constraints* (near-inextensible, like woven cotton: the
+    thesis' tension/compression stiffness 10 is high for Blender), made stiff with ``edge_solref`` so
+    that a cloth hanging from one vertex stretches < 10 %. Bending is soft: it comes only from the
+    contact thickness (``radius``) and edge constraints, which gives the sharp wrinkles and folds of a
+    thin garment. Self-collision is on (``selfcollide="auto"``) so folded layers stack. Air and
+    internal damping come from ``vertex_damping`` on every vertex joint.
+    """
+
+    grid_n: int = 21
+    """Vertices per side of the square grid (the thesis uses 51)."""
+    side: float = 0.5
+    """Side length of the square cloth (m)."""
+    mass: float = 0.1
+    """Total cloth mass (kg), split evenly over the vertices."""
+    radius: float = 0.004
+    """Flex collision radius (m): half the thickness of a cloth layer for contacts and rendering."""
+    friction: float = 0.8
+    """Sliding friction coefficient, cloth-table and cloth-cloth."""
+    edge_solref: tuple[float, float] = (0.01, 1.0)
+    """MuJoCo ``solref`` (time constant s, damping ratio) of the edge equality constraints: 2x the
+    time step, the stiffest MuJoCo allows; softer edges over-stretch under a one-point grasp."""
+    edge_solimp: tuple[float, float, float] = (0.99, 0.999, 0.001)
+    """MuJoCo ``solimp`` of the edge constraints (near-hard)."""
+    contact_solref: tuple[float, float] = (0.01, 1.0)
+    """MuJoCo ``solref`` of cloth contacts (table and self)."""
+    vertex_damping: float = 0.0015
+    """Damping (N s/m) of each vertex's slide joints (air drag): a falling spread cloth of the default
+    mass reaches about 1.5 m/s."""
+    selfcollide: str = "auto"
+    """Flex self-collision mode: ``auto`` (on) or ``none`` (off, for comparison only)."""
+    timestep: float = 0.005
+    """Physics time step (s). 6 ms lets a settled heap stretch edges by 11 %; 5 ms stays under 7 %."""
+    solver_iterations: int = 30
+    """Newton solver iterations cap per step (it converges in about 5)."""
+    noslip_iterations: int = 5
+    """MuJoCo noslip iterations: without them soft friction lets a folded cloth creep for seconds."""
+    table_half_size: float = 0.6
+    """Half side of the square table top (m)."""
+    grasp_radius: float = 0.03
+    """Horizontal radius (m) around a pick point in which the top-most vertex is grasped."""
+    max_speed: float = 10.0
+    """A vertex faster than this (m/s) marks the simulation as numerically unstable."""
+
+    def __post_init__(self) -> None:
+        if self.grid_n < 3:
+            raise ValueError(f"grid_n must be at least 3, got {self.grid_n}")
+        if self.side <= 0 or self.mass <= 0 or self.radius <= 0 or self.timestep <= 0:
+            raise ValueError("side, mass, radius and timestep must be positive")
+        if self.selfcollide not in ("auto", "none", "bvh", "sap", "narrow"):
+            raise ValueError(f"selfcollide must be auto|none|bvh|sap|narrow, got {self.selfcollide!r}")
+
+    @property
+    def spacing(self) -> float:
+        """Rest length of a grid edge (m)."""
+        return self.side / (self.grid_n - 1)
+
+    @property
+    def num_vertices(self) -> int:
+        return self.grid_n * self.grid_n
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """A pinhole depth camera looking straight down at the table.
+
+    The camera sits at ``(0, 0, height)`` and looks along -z; image rows run along world -y... see
+    `cloth_env.camera.DepthCamera` for the exact pixel-to-world convention.
+    """
+
+    width: int = 128
+    """Image width (pixels)."""
+    height: int = 128
+    """Image height (pixels)."""
+    fovy_deg: float = 45.0
+    """Vertical field of view (degrees); pixels are square."""
+    position: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    """Camera position in the world frame (m)."""
+    znear: float = 0.2
+    """Near clipping distance (m)."""
+    zfar: float = 3.0
+    """Far clipping distance (m): the depth of pixels that see nothing."""
+
+    def __post_init__(self) -> None:
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"image must be at least 8x8 pixels, got {self.width}x{self.height}")
+        if not 1.0 < self.fovy_deg < 170.0:
+            raise ValueError(f"fovy_deg must be in (1, 170), got {self.fovy_deg}")
+        if not 0 < self.znear < self.zfar:
+            raise ValueError("need 0 < znear < zfar")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Cloth plus camera: everything needed to build the MuJoCo model."""
+
+    cloth: ClothConfig = field(default_factory=ClothConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)

@@ -1,0 +1,239 @@
+"""The random pick-lift-drag-release generator (thesis sec. 3.4) and sharded dataset generation.
+
+A *sequence* starts from the flat cloth and applies 1 to 4 random actions; the settled state after each
+action is one sample. Shard ``k`` holds the samples of sequences ``k * SEQUENCES_PER_SHARD + j`` (j = 0, 1,
+...), each seeded from ``(seed, k, j)`` only, so the data does not depend on the worker count and an
+interrupted run resumes by generating just the shards whose files are missing.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import queue
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from cloth_env.camera import DepthCamera
+from cloth_env.config import SceneConfig
+from cloth_env.sim import ClothSim, SimulationUnstableError
+from estimator import dataset
+
+SEQUENCES_PER_SHARD = 1000
+"""Sequence-id stride between shards (a shard never holds more sequences than this)."""
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Every parameter of the random pick-lift-drag-release generator (lengths m, speeds m/s)."""
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    """The cloth, physics and camera."""
+    min_actions: int = 1
+    """Fewest actions in a sequence."""
+    max_actions: int = 4
+    """Most actions in a sequence (uniform in [min_actions, max_actions])."""
+    two_handed_share: float = 0.2
+    """Share of actions done with two grippers at two random pick points."""
+    lift_min: float = 0.05
+    """Lowest lift height above the cloth's current top vertex."""
+    lift_max: float = 0.30
+    """Highest lift height above the cloth's current top vertex."""
+    drag_max: float = 0.25
+    """Largest horizontal drag length (direction uniform)."""
+    workspace: float = 0.2
+    """Drag targets are clipped to |x|, |y| <= workspace, so the cloth stays in the camera's view."""
+    speed: float = 0.5
+    """Gripper speed while lifting and dragging."""
+    settle_max_time: float = 2.0
+    """Cap on settling after a release (simulated s)."""
+    settle_speed_tol: float = 0.02
+    """Settled when no vertex moved faster than this on average over 0.1 s."""
+    shard_size: int = 50
+    """Samples per shard file."""
+    split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    """(train, val, test) shares of sequences."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.min_actions <= self.max_actions:
+            raise ValueError("need 1 <= min_actions <= max_actions")
+        if not 0.0 <= self.two_handed_share <= 1.0:
+            raise ValueError("two_handed_share must be in [0, 1]")
+        if not 0 < self.lift_min <= self.lift_max or self.drag_max < 0:
+            raise ValueError("need 0 < lift_min <= lift_max and drag_max >= 0")
+        if self.shard_size < 1 or abs(sum(self.split_fractions) - 1.0) > 1e-6:
+            raise ValueError("shard_size must be >= 1 and split_fractions must sum to 1")
+
+
+def random_action(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generator) -> np.ndarray:
+    """Draw one action for the cloth's current state: ``(2, 5)`` float32, rows are hands
+    ``[pick_x, pick_y, lift_height, drag_dx, drag_dy]`` (NaN for an unused hand)."""
+    v = sim.vertices()
+    hands = 2 if rng.random() < config.two_handed_share else 1
+    action = np.full((2, 5), np.nan, dtype=np.float32)
+    height = float(v[:, 2].max() + rng.uniform(config.lift_min, config.lift_max))
+    angle, length = rng.uniform(0, 2 * np.pi), rng.uniform(0, config.drag_max)
+    drag = (length * np.cos(angle), length * np.sin(angle))  # both hands move together: the cloth between
+    for hand, vertex in enumerate(rng.choice(len(v), size=hands, replace=False)):  # them is never torn
+        action[hand] = [v[vertex, 0], v[vertex, 1], height, *drag]
+    return action
+
+
+def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> float:
+    """Grasp, lift, drag, release and settle; return the settling time (simulated s)."""
+    hands = [h for h in range(2) if np.isfinite(action[h, 0])]
+    grasp_points = {h: sim.vertices()[sim.grasp(h, action[h, :2])] for h in hands}
+    sim.move({h: (*grasp_points[h][:2], action[h, 2]) for h in hands}, config.speed)
+    # Shorten the shared drag so that every hand's target stays inside the workspace.
+    drag, ws = action[hands[0], 3:5].astype(np.float64), config.workspace
+    for h in hands:
+        start = grasp_points[h][:2]
+        for axis in range(2):
+            end = start[axis] + drag[axis]
+            if abs(end) > ws:
+                drag[axis] = np.clip(end, -ws, ws) - start[axis] if abs(start[axis]) <= ws else 0.0
+    sim.move({h: (*(grasp_points[h][:2] + drag), action[h, 2]) for h in hands}, config.speed)
+    sim.release()
+    return sim.settle(config.settle_max_time, config.settle_speed_tol)
+
+
+def generate_shard(sim: ClothSim, camera: DepthCamera, config: GeneratorConfig, seed: int, shard: int,
+                   count: int, progress: Any = None) -> tuple[dict[str, np.ndarray], int]:
+    """Simulate the ``count`` samples of one shard.
+
+    Returns:
+        The shard arrays (see `estimator.dataset`) and the number of sequences dropped because the
+        simulation became unstable (their samples before the failure are kept).
+    """
+    rows: dict[str, list] = {k: [] for k in dataset.SHARD_KEYS}
+    dropped, j = 0, 0
+    while len(rows["depth"]) < count:
+        if j >= SEQUENCES_PER_SHARD:
+            raise RuntimeError(f"shard {shard} needs more than {SEQUENCES_PER_SHARD} sequences; lower shard_size")
+        rng = np.random.default_rng([seed, shard, j])
+        sequence = shard * SEQUENCES_PER_SHARD + j
+        j += 1
+        sim.reset()
+        for step in range(int(rng.integers(config.min_actions, config.max_actions + 1))):
+            if len(rows["depth"]) >= count:
+                break
+            action = random_action(sim, config, rng)
+            try:
+                apply_action(sim, action, config)
+            except SimulationUnstableError:
+                dropped += 1
+                break
+            for key, value in (("depth", camera.render(sim.data)), ("vertices", sim.vertices()),
+                               ("action", action), ("sequence", sequence), ("step", step)):
+                rows[key].append(value)
+            if progress is not None:
+                progress.put(1)
+    return {k: np.stack(v) if k in ("depth", "vertices", "action") else np.asarray(v) for k, v in rows.items()}, dropped
+
+
+# ---------------------------------------------------------------------- multi-process driver
+_worker: dict[str, Any] = {}
+
+
+def _init_worker(config: GeneratorConfig, progress: Any) -> None:
+    sim = ClothSim(config.scene)
+    _worker.update(sim=sim, camera=DepthCamera(sim.model, config.scene.camera), config=config, progress=progress)
+
+
+def _run_shard(job: tuple[Path, int, int, int]) -> tuple[int, int]:
+    out, seed, shard, count = job
+    arrays, dropped = generate_shard(_worker["sim"], _worker["camera"], _worker["config"], seed, shard, count,
+                                     _worker["progress"])
+    dataset.write_shard(out / dataset.shard_name(shard), arrays)
+    return shard, dropped
+
+
+def _describe_camera(config: GeneratorConfig) -> dict[str, Any]:
+    sim = ClothSim(config.scene)
+    camera = DepthCamera(sim.model, config.scene.camera)
+    description = camera.describe()
+    camera.close()
+    return description
+
+
+def _check_or_write_request(out: Path, request: dict[str, Any]) -> None:
+    """Refuse to resume into a directory started with other arguments (that would mix datasets)."""
+    path = out / "generation.json"
+    request = json.loads(json.dumps(request))  # tuples -> lists, as read back
+    if path.exists():
+        previous = json.loads(path.read_text())
+        if previous != request:
+            changed = sorted(k for k in set(previous) | set(request) if previous.get(k) != request.get(k))
+            raise ValueError(f"{out} holds a generation started with other arguments (differs in {changed}); "
+                             "rerun with the same arguments to resume, or use another --out directory")
+    else:
+        path.write_text(json.dumps(request, indent=1))
+
+
+def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | None = None, seed: int = 0,
+                     workers: int = 1, show_progress: bool = True) -> dict[str, Any]:
+    """Generate (or finish generating) a dataset of ``samples`` samples in ``out``.
+
+    Shards already on disk are verified and kept, so the same call after an interruption completes the
+    dataset without lost or duplicated samples. Returns the manifest.
+    """
+    config = config or GeneratorConfig()
+    if samples < 1 or workers < 1:
+        raise ValueError("samples and workers must be at least 1")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config_dict = asdict(config)
+    _check_or_write_request(out, {"samples": samples, "seed": seed, "generator": config_dict})
+    for stale in out.glob("*.tmp"):
+        stale.unlink()
+    counts = [min(config.shard_size, samples - k * config.shard_size)
+              for k in range(-(-samples // config.shard_size))]
+    todo = []
+    for k, count in enumerate(counts):
+        path = out / dataset.shard_name(k)
+        if path.exists():
+            try:
+                if len(dataset.read_shard(path)["depth"]) == count:
+                    continue
+            except dataset.DatasetError as err:
+                tqdm.write(f"regenerating {path.name}: {err}")
+        todo.append((out, seed, k, count))
+    started, dropped = time.time(), 0
+    bar = tqdm(total=samples, initial=samples - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
+               desc="generate", smoothing=0.1)
+    if todo:
+        ctx = mp.get_context("spawn")
+        progress = ctx.Queue()
+        with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(config, progress)) as pool:
+            pending = pool.imap_unordered(_run_shard, todo)
+            done = 0
+            while done < len(todo):
+                try:
+                    while True:
+                        bar.update(progress.get(timeout=0.2))
+                except queue.Empty:
+                    pass
+                try:
+                    _, lost = pending.next(timeout=0.01)
+                    dropped += lost
+                    done += 1
+                except mp.TimeoutError:
+                    continue
+        while not progress.empty():
+            bar.update(progress.get())
+    bar.close()
+    manifest = dataset.build_manifest(
+        out, [dataset.shard_name(k) for k in range(len(counts))], seed, config.split_fractions,
+        grid_n=config.scene.cloth.grid_n, cloth_side=config.scene.cloth.side,
+        cloth_radius=config.scene.cloth.radius, camera=_describe_camera(config), generator=config_dict,
+        source="clothlift generate")
+    dataset.write_manifest(out, manifest)
+    if todo and show_progress:
+        tqdm.write(f"generated {sum(j[3] for j in todo)} samples in {time.time() - started:.0f} s "
+                   f"({dropped} sequences cut short by an unstable simulation)")
+    return manifest

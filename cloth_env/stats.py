@@ -1,0 +1,58 @@
+"""`clothlift stats`: how wrinkled a dataset is, and whether overlapping layers interpenetrate."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from estimator.dataset import ClothDataset
+
+
+def layer_separation(vertices: np.ndarray, grid_n: int, spacing: float) -> np.ndarray:
+    """Vertical gaps ``(P,)`` (m) between vertex pairs of *different layers* that overlap in (x, y).
+
+    A pair overlaps when the two vertices are closer than half an edge horizontally while being more than
+    two grid steps apart on the cloth (so they are not neighbours on one smooth layer).
+
+    Args:
+        vertices: ``(V, 3)`` metres, row-major grid order.
+    """
+    rows, cols = np.divmod(np.arange(grid_n * grid_n), grid_n)
+    diff = vertices[:, None, :2] - vertices[None, :, :2]
+    close = np.einsum("ijk,ijk->ij", diff, diff) < (0.5 * spacing) ** 2
+    apart = np.maximum(np.abs(rows[:, None] - rows[None, :]), np.abs(cols[:, None] - cols[None, :])) > 2
+    i, j = np.nonzero(np.triu(close & apart, 1))
+    return np.abs(vertices[i, 2] - vertices[j, 2])
+
+
+def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[str, Any]:
+    """Wrinkle and interpenetration figures over every sample of ``data``.
+
+    Returns:
+        ``share_wrinkled``: share of samples with a vertex higher than ``lifted_threshold`` (m) above the
+        table; ``overlap_pairs``: overlapping vertex pairs of different layers (see `layer_separation`);
+        ``share_pairs_closer_than_radius``: of those, the share whose vertical gap is below the flex
+        radius (interpenetration; separated layers are about two radii apart); ``min_vertex_z_m`` and
+        height percentiles.
+    """
+    n, radius = data.grid_n, float(data.manifest["cloth_radius"])
+    spacing = float(data.manifest["cloth_side"]) / (n - 1)
+    heights, gaps, lowest = [], [], np.inf
+    for i in range(len(data)):
+        v = data[i].vertices
+        heights.append(float(v[:, 2].max()))
+        lowest = min(lowest, float(v[:, 2].min()))
+        gaps.append(layer_separation(v, n, spacing))
+    gaps_all = np.concatenate(gaps) if gaps else np.zeros(0)
+    heights_arr = np.asarray(heights)
+    return {
+        "samples": len(data),
+        "share_wrinkled": float(np.mean(heights_arr > lifted_threshold + radius)),
+        "max_height_m_percentiles_10_50_90": np.percentile(heights_arr, [10, 50, 90]).round(4).tolist(),
+        "min_vertex_z_m": lowest,
+        "overlap_pairs": int(len(gaps_all)),
+        "share_samples_with_overlap": float(np.mean([len(g) > 0 for g in gaps])),
+        "share_pairs_closer_than_radius": float(np.mean(gaps_all < radius)) if len(gaps_all) else 0.0,
+        "median_layer_gap_m": float(np.median(gaps_all)) if len(gaps_all) else None,
+    }

@@ -1,0 +1,1 @@
+"""The ``clothlift`` command line (see `clothlift.cli`)."""

@@ -1,0 +1,123 @@
+"""``clothlift``: generate and inspect cloth data, train and evaluate the estimator, benchmark, demo.
+
+Every handler imports its heavy modules (MuJoCo, torch) lazily, so ``clothlift --help`` is fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from cloth_env.config import CameraConfig, ClothConfig, SceneConfig
+    from cloth_env.generator import GeneratorConfig, generate_dataset
+
+    scene = SceneConfig(cloth=ClothConfig(grid_n=args.grid), camera=CameraConfig(width=args.image_size,
+                                                                                   height=args.image_size))
+    config = GeneratorConfig(scene=scene, two_handed_share=args.two_handed_share, shard_size=args.shard_size)
+    manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=args.workers,
+                                show_progress=not args.no_progress)
+    splits = {k: len(v) for k, v in manifest["splits"].items()}
+    print(f"{args.out}: {manifest['num_samples']} samples in {len(manifest['shards'])} shards, splits {splits}")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from cloth_env.figures import save_sample_figure
+    from estimator.dataset import open_dataset
+
+    data = open_dataset(args.data, args.split)
+    sample = data[args.index]
+    title = f"{args.data} [{args.split or 'all'} #{args.index}] sequence {sample.sequence} step {sample.step}"
+    print(save_sample_figure(sample.depth, sample.vertices, data.grid_n, args.out, title))
+    return 0
+
+
+def _stats(args: argparse.Namespace) -> int:
+    from cloth_env.stats import dataset_stats
+    from estimator.dataset import open_dataset
+
+    print(json.dumps(dataset_stats(open_dataset(args.data, args.split)), indent=1))
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    if args.target == "sim":
+        from cloth_env.bench import bench_sim
+
+        result = bench_sim(quick=args.quick)
+    elif args.target == "estimator":
+        from estimator.bench import bench_estimator
+
+        result = bench_estimator()
+    else:
+        from cloth_env.bench_env import bench_env
+
+        result = bench_env()
+    print(json.dumps(result, indent=1) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    from clothlift.demo import run_demo
+
+    for path in run_demo(args.out, samples=args.samples, seed=args.seed):
+        print(f"wrote {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="clothlift", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("generate", help="simulate random pick-lift-drag-release sequences into a dataset")
+    p.add_argument("--out", required=True, help="dataset directory (created; rerun the same command to resume)")
+    p.add_argument("--samples", type=int, required=True, help="number of settled cloth states to write")
+    p.add_argument("--workers", type=int, default=1, help="parallel simulator processes (data does not depend on it)")
+    p.add_argument("--seed", type=int, default=0, help="generation seed")
+    p.add_argument("--grid", type=int, default=21, help="vertices per cloth side (thesis: 51)")
+    p.add_argument("--image-size", type=int, default=128, help="depth image side in pixels (thesis: 1080)")
+    p.add_argument("--two-handed-share", type=float, default=0.2, help="share of two-handed actions")
+    p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_generate)
+
+    p = sub.add_parser("show", help="plot one sample: depth image beside its 3D mesh")
+    p.add_argument("data", help="dataset directory")
+    p.add_argument("--index", type=int, default=0, help="sample index inside the split")
+    p.add_argument("--split", choices=("train", "val", "test"), default=None, help="split (default: all samples)")
+    p.add_argument("--out", required=True, help="output PNG file")
+    p.set_defaults(func=_show)
+
+    p = sub.add_parser("stats", help="wrinkle and layer-interpenetration figures of a dataset (JSON)")
+    p.add_argument("data", help="dataset directory")
+    p.add_argument("--split", choices=("train", "val", "test"), default=None)
+    p.set_defaults(func=_stats)
+
+    p = sub.add_parser("bench", help="benchmarks, printed as JSON with --json")
+    p.add_argument("target", choices=("sim", "estimator", "env"))
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run, noisier figures)")
+    p.set_defaults(func=_bench)
+
+    p = sub.add_parser("demo", help="the main job on the embedded defaults: simulate, render, estimate, plot")
+    p.add_argument("--out", default="out/demo", help="output directory")
+    p.add_argument("--samples", type=int, default=4, help="samples to generate")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_demo)
+
+    from estimator.cli import add_subcommands
+
+    add_subcommands(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,35 @@
+"""clothlift's geometry estimator: full 3D cloth mesh from one depth image (ResNet + template-mesh GAT).
+
+Pure torch + numpy; never imports MuJoCo or gymnasium. Modules: `template` (the template graph),
+`encoder` (ResNet), `gat` (the GAT), `baseline` (the MLP head), `model` (config, presets, the network),
+`checkpoint`, `inference` (`ClothStateEstimator`), `train`, `metrics`, `occlusion`, `evaluate`, `figures`,
+`bench`, `cli`, and `dataset` (the dataset format, numpy only).
+
+Importing the package is cheap: the names below load torch only when first used, so numpy-only users
+of `estimator.dataset` (the simulator's generator) do not pay for torch.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_EXPORTS = {
+    "ClothStateEstimator": "estimator.inference",
+    "TemplateGraph": "estimator.template",
+    "ModelConfig": "estimator.model",
+    "preset_config": "estimator.model",
+    "build_model": "estimator.model",
+    "CheckpointError": "estimator.checkpoint",
+    "load_checkpoint": "estimator.checkpoint",
+    "save_checkpoint": "estimator.checkpoint",
+    "TrainConfig": "estimator.train",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'estimator' has no attribute {name!r}")

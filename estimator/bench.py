@@ -1,0 +1,80 @@
+"""Speed of the estimator: batch-1 latency and batched throughput, GAT and MLP, default and thesis sizes.
+
+Models are freshly initialised (speed does not depend on the weights) and timed in eval mode under
+``torch.inference_mode`` with torch's default thread count; the figure reported is the median of the
+repeats after warm-up. Keys are ``{arch}_{preset}[_cuda]_batch1_ms``, ``..._batch1_hz`` and
+``..._batch{B}_samples_per_s``, plus ``gat_default_batch1_hz``, the number the real-time claim is about.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import torch
+
+from estimator.model import build_model, count_parameters, preset_config
+from estimator.train import machine_info
+
+
+def _median_seconds(fn, repeats: int, warmup: int = 3) -> float:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return sorted(times)[len(times) // 2]
+
+
+def time_model(arch: str, preset: str, device: str, repeats: int, batch: int) -> dict[str, float]:
+    """Batch-1 latency and batch-``batch`` throughput of a freshly built model on ``device``."""
+    torch.manual_seed(0)
+    model = build_model(preset_config(preset, arch)).to(device).eval()
+    h, w = model.config.image_size
+    sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+
+    def run(b: int):
+        x = 0.9 + 0.1 * torch.rand(b, h, w, device=device)
+
+        def fn() -> None:
+            with torch.inference_mode():
+                model(x)
+            sync()
+        return fn
+
+    one = _median_seconds(run(1), repeats)
+    many = _median_seconds(run(batch), max(2, repeats // 5))
+    return {"batch1_ms": one * 1e3, "batch1_hz": 1.0 / one, f"batch{batch}_samples_per_s": batch / many,
+            "parameters": count_parameters(model), "weights_mb": count_parameters(model) * 4 / 2**20}
+
+
+def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32, thesis_batch: int = 8,
+                    thesis: bool = True, cuda: bool | None = None) -> dict[str, Any]:
+    """Time the GAT and the MLP baseline at the default and thesis presets.
+
+    Args:
+        repeats: timed batch-1 runs at the default preset (batched runs use a fifth as many).
+        thesis_repeats: the same at the thesis preset (51x51, ResNet-34 full width, 256x256 input).
+        batch: batch size of the default preset's throughput figure.
+        thesis_batch: batch size of the thesis preset's throughput figure.
+        thesis: also time the thesis preset.
+        cuda: also time on the GPU; None: when CUDA is available.
+
+    Returns:
+        A flat dict of floats plus ``machine`` (CPU, threads, torch version).
+    """
+    cuda = torch.cuda.is_available() if cuda is None else cuda
+    result: dict[str, Any] = {"machine": machine_info("cuda" if cuda else "cpu"),
+                              "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
+    runs = [("default", repeats, batch)] + ([("thesis", thesis_repeats, thesis_batch)] if thesis else [])
+    devices = ["cpu"] + (["cuda"] if cuda else [])
+    for device in devices:
+        for preset, reps, b in runs:
+            for arch in ("gat", "mlp"):
+                tag = f"{arch}_{preset}" + ("_cuda" if device == "cuda" else "")
+                for key, value in time_model(arch, preset, device, reps, b).items():
+                    result[f"{tag}_{key}"] = value
+    return result

@@ -1,0 +1,117 @@
+"""`clothlift train` and `clothlift evaluate`: argparse front ends that parse into `TrainConfig` / `evaluate`.
+
+The main ``clothlift`` CLI calls `add_subcommands` on its subparsers; handlers import torch lazily, so
+``clothlift --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+
+def _override(text: str) -> tuple[str, Any]:
+    if "=" not in text:
+        raise argparse.ArgumentTypeError(f"--set expects KEY=VALUE (e.g. encoder_width=16), got {text!r}")
+    key, value = text.split("=", 1)
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def _train(args: argparse.Namespace) -> int:
+    from estimator.train import TrainConfig, train
+
+    overrides = dict(args.set or [])
+    if "mlp_hidden" in overrides:
+        overrides["mlp_hidden"] = tuple(overrides["mlp_hidden"])
+    given = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final,
+             "seed": args.seed, "cutout_prob": args.cutout_prob, "cutout_count": args.cutout_count,
+             "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
+             "max_train_samples": args.max_samples, "device": args.device}
+    config = TrainConfig(data=args.data, out=args.out, model=args.model, preset=args.preset,
+                         model_overrides=overrides, bf16=args.bf16, resume=args.resume,
+                         progress=not args.no_progress, **{k: v for k, v in given.items() if v is not None})
+    path = train(config)
+    print(path)
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from estimator.evaluate import evaluate, format_table, write_figures
+
+    result = evaluate(args.checkpoint, args.data, args.split, seed=args.seed, max_samples=args.max_samples,
+                      batch_size=args.batch_size, device=args.device)
+    if args.figures:
+        result["figures"] = [str(p) for p in write_figures(args.checkpoint, args.data, args.figures, args.split,
+                                                           args.baseline, seed=args.seed)]
+    if args.baseline:
+        result["baseline"] = evaluate(args.baseline, args.data, args.split, seed=args.seed,
+                                      max_samples=args.max_samples, batch_size=args.batch_size, device=args.device)
+    if args.json:
+        json.dump(result, sys.stdout, indent=1)
+        print()
+    else:
+        print(format_table(result))
+        if "baseline" in result:
+            print(format_table(result["baseline"]))
+        for path in result.get("figures", []):
+            print(f"wrote {path}")
+    return 0
+
+
+def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``train`` and ``evaluate`` to the ``clothlift`` CLI's subparsers (each sets ``func``)."""
+    p = subparsers.add_parser("train", help="train the depth -> mesh estimator (GAT or MLP baseline)")
+    p.add_argument("--data", required=True, help="dataset directory from `clothlift generate`")
+    p.add_argument("--model", choices=("gat", "mlp"), default="gat", help="GAT or the MLP baseline")
+    p.add_argument("--out", required=True, help="run directory (checkpoints, metrics.csv, resume state)")
+    p.add_argument("--preset", choices=("default", "thesis", "tiny"), default="default", help="model preset")
+    p.add_argument("--set", action="append", type=_override, metavar="KEY=VALUE",
+                   help="override a model config field, e.g. --set encoder_width=16 (repeatable)")
+    # defaults of None fall back to TrainConfig's (shown in brackets)
+    p.add_argument("--epochs", type=int, help="passes over the train split [20]")
+    p.add_argument("--batch-size", type=int, help="samples per Adam step [8]")
+    p.add_argument("--lr", type=float, help="Adam learning rate before the drop [1e-4]")
+    p.add_argument("--lr-final", type=float, help="learning rate for the last half of the epochs [1e-5]")
+    p.add_argument("--seed", type=int, help="seed of weights, shuffles and cutout [0]")
+    p.add_argument("--cutout-prob", type=float, help="per-image cutout probability, 0 disables cutout [0.5]")
+    p.add_argument("--cutout-count", type=int, help="maximum cutout rectangles per image [2]")
+    p.add_argument("--cutout-size", type=float, nargs=2, metavar=("MIN", "MAX"),
+                   help="cutout rectangle side range, fractions of the image side [0.1 0.3]")
+    p.add_argument("--max-samples", type=int, help="use only this many training samples [all]")
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (faster on CPUs with AMX)")
+    p.add_argument("--device", help="torch device, e.g. cpu or cuda [cpu]")
+    p.add_argument("--resume", action="store_true", help="continue the interrupted run in --out")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar or per-epoch lines")
+    p.set_defaults(func=_train)
+
+    p = subparsers.add_parser("evaluate", help="l1 / mve / mve_sym of a checkpoint, clean and occluded",
+                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--checkpoint", required=True, help="CKPT.safetensors (with CKPT.json beside it)")
+    p.add_argument("--data", required=True, help="dataset directory")
+    p.add_argument("--split", choices=("train", "val", "test"), default="test")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.add_argument("--figures", metavar="DIR", default=None, help="write the thesis' figures 4.1-4.5 here")
+    p.add_argument("--baseline", metavar="CKPT", default=None,
+                   help="an MLP checkpoint: evaluated too, and drawn beside the GAT (Fig. 4.3)")
+    p.add_argument("--seed", type=int, default=0, help="occlusion and figure-sample seed")
+    p.add_argument("--max-samples", type=int, default=None)
+    p.add_argument("--batch-size", type=int, default=64)
+    p.add_argument("--device", default="cpu")
+    p.set_defaults(func=_evaluate)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Stand-alone entry (``python -m estimator.cli train ...``); ``clothlift`` is the usual one."""
+    parser = argparse.ArgumentParser(prog="python -m estimator.cli")
+    add_subcommands(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

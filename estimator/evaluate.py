@@ -1,0 +1,113 @@
+"""Evaluation: ``l1``, ``mve_cm`` and ``mve_sym_cm`` on a split, clean and under occlusion.
+
+Occlusion erases 10, 25 and 40% of each image's cloth area (`estimator.occlusion`) with one rectangle or
+one non-rectangular blob, filled like training cutout (the model's depth mean). Masks are repeatable: the
+same ``seed`` occludes the same pixels for every checkpoint, so models are compared on identical inputs.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estimator.dataset import open_dataset
+from estimator.inference import ClothStateEstimator, predict_batched
+from estimator.metrics import summary
+from estimator.occlusion import SHAPES, occlude
+
+LEVELS = (0.0, 0.10, 0.25, 0.40)
+
+
+def cloth_threshold(z0: float) -> float:
+    """Depth margin (metres) above the table that counts as cloth: half the template height, 0.5 to 3 mm."""
+    return float(np.clip(0.5 * z0, 5e-4, 3e-3))
+
+
+def load_split(data_dir: str | os.PathLike, split: str, max_samples: int | None = None
+               ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Depth ``(N, H, W)``, vertices ``(N, V, 3)`` (float32 metres) and the manifest of a split."""
+    dataset = open_dataset(data_dir, split)
+    if max_samples is not None:
+        dataset.indices = dataset.indices[:max_samples]
+    depth, vertices = dataset.arrays()
+    return depth, vertices, dataset.manifest
+
+
+def open_for_data(checkpoint: str | os.PathLike, manifest: dict[str, Any], depth: np.ndarray,
+                  data_dir: str | os.PathLike) -> ClothStateEstimator:
+    """Load a checkpoint and check it against a dataset (template size, cloth size, image size)."""
+    est = ClothStateEstimator.from_checkpoint(checkpoint)
+    est.check_compatible(grid_n=int(manifest["grid_n"]), image_size=tuple(depth.shape[1:]),
+                         cloth_side=manifest.get("cloth_side"), target=f"dataset {data_dir}")
+    return est
+
+
+def occluded_inputs(depth: np.ndarray, fraction: float, shape: str, fill: float, z0: float, seed: int = 0,
+                    far: float | None = None) -> tuple[np.ndarray, float]:
+    """The split's depth with ``fraction`` of each cloth erased, and the mean achieved fraction."""
+    if fraction == 0:
+        return depth, 0.0
+    occluded, achieved = occlude(depth, fraction, shape, fill, seed=seed, threshold=cloth_threshold(z0), far=far)
+    return occluded, float(achieved.mean())
+
+
+def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: str = "test",
+             levels: tuple[float, ...] = LEVELS, shapes: tuple[str, ...] = SHAPES, seed: int = 0,
+             max_samples: int | None = None, batch_size: int = 64, device: str = "cpu") -> dict[str, Any]:
+    """Metrics of a checkpoint on a dataset split.
+
+    Args:
+        checkpoint: ``<stem>.safetensors`` / ``.json`` / ``<stem>``.
+        data_dir: dataset directory; its template and image size must match the checkpoint.
+        split: ``"train"``, ``"val"`` or ``"test"``.
+        levels: occluded fractions of the cloth's image area.
+        shapes: occluder shapes, ``"rect"`` and/or ``"blob"``.
+        seed: occlusion seed.
+        max_samples: evaluate only the first this many samples.
+        batch_size: inference batch size.
+        device: torch device.
+
+    Returns:
+        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "num_samples": N, ..., "occlusion": {shape: {"10":
+        {"l1", "mve_cm", "mve_sym_cm", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded.
+    """
+    t0 = time.perf_counter()
+    depth, vertices, manifest = load_split(data_dir, split, max_samples)
+    est = open_for_data(checkpoint, manifest, depth, data_dir).to(device)
+    far = manifest.get("camera", {}).get("far")
+    clean = summary(predict_batched(est.model, depth, batch_size, device), vertices)
+    result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
+                              "split": split, "num_samples": int(len(depth)), **clean, "occlusion": {}}
+    for shape in shapes:
+        result["occlusion"][shape] = {}
+        for fraction in levels:
+            x, achieved = occluded_inputs(depth, fraction, shape, est.fill_value, est.config.cloth_z0, seed, far)
+            metrics = clean if fraction == 0 else summary(predict_batched(est.model, x, batch_size, device),
+                                                          vertices)
+            result["occlusion"][shape][f"{round(fraction * 100)}"] = {**metrics, "occluded_fraction": achieved}
+    result["seconds"] = time.perf_counter() - t0
+    return result
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """A plain-text table of an `evaluate` result."""
+    lines = [f"{result['arch']} on {result['data']} [{result['split']}], {result['num_samples']} samples",
+             f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'occluded':>10}"]
+    for shape, per_level in result["occlusion"].items():
+        for level, m in per_level.items():
+            lines.append(f"{shape + ' ' + level + '%':<14}{m['l1']:>10.4f}{m['mve_cm']:>10.2f}"
+                         f"{m['mve_sym_cm']:>14.2f}{m['occluded_fraction']:>10.2f}")
+    return "\n".join(lines)
+
+
+def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
+                  split: str = "test", baseline: str | os.PathLike | None = None, num_samples: int = 3,
+                  seed: int = 0) -> list[Path]:
+    """Write the thesis' figures 4.1, 4.3 (with ``baseline``), 4.4 and 4.5 as PNGs; see `estimator.figures`."""
+    from estimator import figures
+
+    return figures.write_figures(checkpoint, data_dir, out_dir, split, baseline, num_samples, seed)

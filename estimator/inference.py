@@ -1,0 +1,148 @@
+"""`ClothStateEstimator`: a trained checkpoint as a depth image -> cloth mesh function."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from estimator.checkpoint import check_compatible, checkpoint_paths, load_checkpoint
+from estimator.model import EstimatorModel, ModelConfig
+
+ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets"
+DEFAULT_CHECKPOINT = ASSETS_DIR / "estimator_gat.safetensors"
+
+
+def predict_batched(model: EstimatorModel, depth: np.ndarray, batch_size: int = 64, device: str = "cpu",
+                    all_steps: bool = False) -> np.ndarray:
+    """Model predictions for ``(N, H, W)`` depth: ``(N, V, 3)`` (or ``(L + 1, N, V, 3)``) float32 metres."""
+    model.eval()
+    outs = []
+    with torch.inference_mode():
+        for i in range(0, len(depth), batch_size):
+            x = torch.from_numpy(np.ascontiguousarray(depth[i:i + batch_size])).to(device)
+            outs.append(model(x, all_steps=True) if all_steps else model(x))
+    return torch.cat(outs, dim=1 if all_steps else 0).cpu().numpy()
+
+
+class ClothStateEstimator:
+    """Estimates the full 3D cloth mesh from one depth image.
+
+    Build it with `from_checkpoint` or `default`, move it with `.to(device)`, and call `predict`.
+
+    Args:
+        model: a trained `EstimatorModel` (put in eval mode).
+        info: the checkpoint's JSON document (training provenance), if any.
+
+    Example::
+
+        est = ClothStateEstimator.default()
+        vertices = est.predict(depth)          # (H, W) float32 metres -> (1, V, 3) float32 metres
+    """
+
+    def __init__(self, model: EstimatorModel, info: dict[str, Any] | None = None):
+        self.model = model.eval()
+        self.info = info or {}
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, *, grid_n: int | None = None,
+                        image_size: tuple[int, int] | None = None) -> ClothStateEstimator:
+        """Load ``<stem>.safetensors`` + ``<stem>.json``; when given, ``grid_n`` and ``image_size`` must match."""
+        model, doc = load_checkpoint(path, grid_n=grid_n, image_size=image_size)
+        return cls(model, doc)
+
+    @classmethod
+    def default(cls) -> ClothStateEstimator:
+        """The GAT checkpoint shipped in the repository's ``assets/`` directory."""
+        weights, meta = checkpoint_paths(DEFAULT_CHECKPOINT)
+        if not weights.is_file() or not meta.is_file():
+            raise FileNotFoundError(f"the shipped estimator checkpoint {weights} (+ {meta.name}) is missing; "
+                                    "train one with `clothlift train --data DIR --out runs/gat` and copy its "
+                                    f"best.safetensors and best.json to {weights} and {meta}")
+        return cls.from_checkpoint(weights)
+
+    @property
+    def config(self) -> ModelConfig:
+        return self.model.config
+
+    @property
+    def grid_n(self) -> int:
+        """Vertices per side of the estimated mesh; ``V = grid_n ** 2``."""
+        return self.config.grid_n
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(H, W)`` of the depth images `predict` accepts."""
+        return self.config.image_size
+
+    @property
+    def fill_value(self) -> float:
+        """Depth in metres to write into occluded pixels (the training cutout fill)."""
+        return self.model.fill_value
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def to(self, device: str | torch.device) -> ClothStateEstimator:
+        """Move the model to ``device`` (``"cpu"``, ``"cuda"``, ...); returns self."""
+        self.model.to(device)
+        return self
+
+    def check_compatible(self, grid_n: int | None = None, image_size: tuple[int, int] | None = None,
+                         cloth_side: float | None = None, target: str = "the environment") -> None:
+        """Raise `estimator.checkpoint.CheckpointError` if this checkpoint does not fit ``target``."""
+        check_compatible(self.config, grid_n=grid_n, image_size=image_size, cloth_side=cloth_side,
+                         source="the estimator checkpoint", target=target)
+
+    def _as_batch(self, depth: np.ndarray | torch.Tensor) -> torch.Tensor:
+        if not isinstance(depth, (np.ndarray, torch.Tensor)):
+            raise TypeError(f"depth must be a numpy array or torch tensor, got {type(depth).__name__}")
+        is_f32 = depth.dtype == np.float32 if isinstance(depth, np.ndarray) else depth.dtype == torch.float32
+        if not is_f32:
+            raise ValueError(f"depth must be float32 metres, got dtype {depth.dtype}; convert it with "
+                             "depth.astype(np.float32) (numpy) or depth.float() (torch)")
+        h, w = self.image_size
+        if depth.ndim not in (2, 3) or tuple(depth.shape[-2:]) != (h, w):
+            raise ValueError(f"depth must have shape ({h}, {w}) or (B, {h}, {w}) for this checkpoint, got "
+                             f"{tuple(depth.shape)}; render at {w}x{h} or use a checkpoint trained at your size")
+        x = torch.as_tensor(depth)
+        if not bool(torch.isfinite(x).all()):
+            bad = int((~torch.isfinite(x)).sum())
+            raise ValueError(f"depth has {bad} NaN or infinite pixels; pixels that see nothing must hold the "
+                             "camera's far value (metres), not NaN/inf")
+        if bool((x < 0).any()):
+            raise ValueError("depth has negative values; it must be metres along the optical axis (>= 0)")
+        return (x.unsqueeze(0) if x.ndim == 2 else x).to(self.device)
+
+    def predict(self, depth: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+        """Estimate the cloth's vertices.
+
+        Args:
+            depth: ``(H, W)`` or ``(B, H, W)`` float32 metres along the optical axis.
+
+        Returns:
+            ``(B, V, 3)`` float32 world-frame vertex positions in metres, row-major grid order (``B = 1``
+            for a single image): a numpy array for numpy input, a tensor on the model's device otherwise.
+        """
+        x = self._as_batch(depth)
+        with torch.inference_mode():
+            out = self.model(x)
+        return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
+
+    def predict_steps(self, depth: np.ndarray | torch.Tensor) -> np.ndarray:
+        """``(L + 1, B, V, 3)`` float32 metres: the mesh decoded after the encoder and each GAT update."""
+        if self.config.arch != "gat":
+            raise ValueError("predict_steps needs a GAT checkpoint; this one is the MLP baseline")
+        x = self._as_batch(depth)
+        with torch.inference_mode():
+            out = self.model(x, all_steps=True)
+        return out.cpu().numpy()
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f"ClothStateEstimator(arch={c.arch}, grid_n={c.grid_n}, image_size={c.image_size}, "
+                f"resnet{c.encoder_depth}x{c.encoder_width}, device={self.device})")

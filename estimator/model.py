@@ -1,0 +1,203 @@
+"""The estimator model: its configuration, presets and the depth -> mesh network built from them.
+
+`EstimatorModel` is ``depth (B, H, W) metres -> resize -> normalise -> ResNet -> GAT or MLP head ->
+vertices (B, V, 3) metres``. Everything needed to rebuild it (architecture, template, image size, depth
+normalisation) is in its frozen `ModelConfig`, which the checkpoint stores as JSON beside the weights.
+
+Depth normalisation is ``(depth - depth_mean) / depth_std`` with the mean and standard deviation fitted on
+the training split's pixels (`estimator.train`). Cutout and occlusion fill erased pixels with
+``depth_mean``, which is 0 after normalisation (DeVries and Taylor's cutout on normalised inputs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from estimator.baseline import MLPHead
+from estimator.encoder import RESNET_LAYOUTS, ResNetEncoder
+from estimator.gat import TemplateGAT
+from estimator.template import TemplateGraph
+
+ARCHS = ("gat", "mlp")
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything that defines an estimator network; stored in every checkpoint's JSON."""
+
+    arch: str = "gat"
+    """``"gat"`` (template-mesh GAT) or ``"mlp"`` (the baseline)."""
+    grid_n: int = 21
+    """Template vertices per side; ``V = grid_n ** 2``."""
+    cloth_side: float = 0.5
+    """Cloth edge length in metres."""
+    cloth_z0: float = 0.0
+    """Height of the flat template above the table in metres (the cloth radius)."""
+    image_height: int = 128
+    """Height in pixels of the depth images the model accepts."""
+    image_width: int = 128
+    """Width in pixels of the depth images the model accepts."""
+    input_size: int | None = 96
+    """Side of the square image the encoder sees (area-downsampled inside the model); None: no resize."""
+    encoder_depth: int = 18
+    """ResNet depth: 18, 34 or 50."""
+    encoder_width: int = 32
+    """ResNet base width (64 is the original ResNet; the feature is ``8 * width`` for ResNet-18/34)."""
+    latent: int = 128
+    """GAT node state width."""
+    edge_latent: int = 32
+    """GAT edge state and message width."""
+    message_steps: int = 15
+    """GAT message-passing updates ``L``."""
+    mlp_layers: int = 1
+    """Hidden layers of every GAT MLP."""
+    attention_hidden: int = 32
+    """Hidden width of the GAT's attention-logit MLP."""
+    mlp_hidden: tuple[int, ...] = (1024, 1024)
+    """Hidden widths of the baseline's MLP head."""
+    depth_mean: float = 0.95
+    """Depth normalisation mean in metres (fitted on the training data); also the cutout fill."""
+    depth_std: float = 0.05
+    """Depth normalisation standard deviation in metres (fitted on the training data)."""
+
+    def __post_init__(self) -> None:
+        def bad(name: str, rule: str) -> ValueError:
+            return ValueError(f"model config: {name}={getattr(self, name)!r} is invalid: {rule}")
+        if self.arch not in ARCHS:
+            raise bad("arch", f"must be one of {ARCHS}")
+        if self.encoder_depth not in RESNET_LAYOUTS:
+            raise bad("encoder_depth", f"must be one of {sorted(RESNET_LAYOUTS)}")
+        for name in ("grid_n", "image_height", "image_width", "encoder_width", "latent", "edge_latent",
+                     "message_steps", "mlp_layers", "attention_hidden"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < (2 if name == "grid_n" else 1):
+                raise bad(name, "must be a positive integer (grid_n >= 2)")
+        if self.input_size is not None and self.input_size < 32:
+            raise bad("input_size", "must be None or at least 32 pixels (the ResNet downsamples 32x)")
+        if min(self.image_height, self.image_width) < 32 and self.input_size is None:
+            raise bad("image_height", "images under 32 pixels need input_size >= 32 to be upsampled")
+        if self.cloth_side <= 0 or self.depth_std <= 0:
+            raise bad("cloth_side" if self.cloth_side <= 0 else "depth_std", "must be positive")
+        object.__setattr__(self, "mlp_hidden", tuple(int(w) for w in self.mlp_hidden))
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(H, W)`` of accepted depth images."""
+        return (self.image_height, self.image_width)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["mlp_hidden"] = list(self.mlp_hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
+        """Rebuild from `to_dict` output; unknown or missing keys raise a ValueError naming them."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown, missing = sorted(set(data) - names), sorted(names - set(data))
+        if unknown or missing:
+            raise ValueError(f"model config keys do not match this clothlift version: unknown {unknown}, "
+                             f"missing {missing}; was it written by another version?")
+        return cls(**data)
+
+    def replace(self, **changes: Any) -> ModelConfig:
+        """A copy with some fields changed; unknown names raise a ValueError listing the valid ones."""
+        names = [f.name for f in dataclasses.fields(self)]
+        unknown = sorted(set(changes) - set(names))
+        if unknown:
+            raise ValueError(f"unknown model config field(s) {unknown}; valid fields are {names}")
+        return dataclasses.replace(self, **changes)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # real time on a 2-core CPU (see README): narrow ResNet-18 on a 96x96 area-downsampled image,
+    # L = 15 updates with 128-wide nodes and 32-wide edge states/messages
+    "default": {},
+    # the thesis' model: 51x51 template, ResNet-34 at full width (512-D), L = 15, latent 128,
+    # MeshGraphNets' two-hidden-layer MLPs; depth rendered at 1080 and downsampled to 256 by the generator
+    "thesis": dict(grid_n=51, image_height=256, image_width=256, input_size=None, encoder_depth=34,
+                   encoder_width=64, latent=128, edge_latent=128, message_steps=15, mlp_layers=2),
+    # smoke tests and CI: seconds per epoch on a CPU
+    "tiny": dict(input_size=32, encoder_width=8, latent=32, edge_latent=16, message_steps=3,
+                 attention_hidden=8, mlp_hidden=(128,)),
+}
+
+
+def preset_config(preset: str = "default", arch: str = "gat", **overrides: Any) -> ModelConfig:
+    """The `ModelConfig` of a preset for an architecture, with optional field overrides.
+
+    Args:
+        preset: one of `PRESETS` (``"default"``, ``"thesis"``, ``"tiny"``).
+        arch: ``"gat"`` or ``"mlp"``.
+        **overrides: `ModelConfig` fields to change.
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; valid presets are {sorted(PRESETS)}")
+    return ModelConfig(arch=arch).replace(**{**PRESETS[preset], **overrides})
+
+
+class EstimatorModel(nn.Module):
+    """Depth image to cloth mesh: resize, normalise, ResNet encoder, GAT or MLP head.
+
+    Args:
+        config: the architecture, template, image size and depth normalisation.
+
+    Shapes:
+        depth: ``(B, H, W)`` float32 metres, ``(H, W) = config.image_size``.
+        output: ``(B, V, 3)`` float32 metres, world frame, row-major vertex order; ``(L + 1, B, V, 3)``
+        with ``all_steps=True`` (GAT only).
+    """
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        self.template = TemplateGraph(config.grid_n, config.cloth_side, config.cloth_z0)
+        self.encoder = ResNetEncoder(config.encoder_depth, config.encoder_width, in_channels=1)
+        f = self.encoder.feature_dim
+        if config.arch == "gat":
+            self.head: nn.Module = TemplateGAT(self.template, f, config.latent, config.edge_latent,
+                                               config.message_steps, config.mlp_layers, config.attention_hidden)
+        else:
+            self.head = MLPHead(self.template, f, config.mlp_hidden)
+
+    @property
+    def fill_value(self) -> float:
+        """Depth in metres that cutout and occlusion write (0 after normalisation)."""
+        return self.config.depth_mean
+
+    def preprocess(self, depth: torch.Tensor) -> torch.Tensor:
+        """``(B, H, W)`` metres to the encoder input ``(B, 1, s, s)``, resized and normalised."""
+        x = depth.unsqueeze(1)
+        size = self.config.input_size
+        if size is not None and tuple(x.shape[-2:]) != (size, size):
+            shrink = size <= min(x.shape[-2:])
+            x = F.interpolate(x, size=(size, size), mode="area" if shrink else "bilinear",
+                              align_corners=None if shrink else False)
+        return (x - self.config.depth_mean) / self.config.depth_std
+
+    def features(self, depth: torch.Tensor) -> torch.Tensor:
+        """Global image features ``(B, F)``."""
+        return self.encoder(self.preprocess(depth))
+
+    def forward(self, depth: torch.Tensor, all_steps: bool = False, return_attention: bool = False
+                ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
+        f = self.features(depth)
+        if isinstance(self.head, TemplateGAT):
+            return self.head(f, all_steps=all_steps, return_attention=return_attention)
+        if all_steps or return_attention:
+            raise ValueError("all_steps and return_attention need a GAT model; this one is the MLP baseline")
+        return self.head(f)
+
+
+def build_model(config: ModelConfig) -> EstimatorModel:
+    """A freshly initialised model for ``config`` (seed torch first for repeatable weights)."""
+    return EstimatorModel(config)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

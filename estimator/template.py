@@ -1,0 +1,116 @@
+"""The template mesh: the flat cloth grid the GAT deforms, its triangles and its two-way edges.
+
+Vertex order is row-major over the grid, ``index = row * n + col``, with ``row`` the x-index and ``col`` the
+y-index (MuJoCo flexcomp's grid order, used by the simulator, the dataset and every prediction). The flat
+template lies in the world frame, centred on the origin, at height ``z0`` (the cloth radius: a flat cloth
+resting on the table at z = 0)::
+
+    x = -side / 2 + row * side / (n - 1)
+    y = -side / 2 + col * side / (n - 1)
+    z = z0
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def grid_faces(n: int) -> np.ndarray:
+    """Triangles of an ``n x n`` grid, two per cell, counter-clockwise seen from +z.
+
+    Cell ``(r, c)`` with corners ``a = (r, c)``, ``b = (r+1, c)``, ``c' = (r+1, c+1)``, ``d = (r, c+1)`` is split
+    along its ``a``-``c'`` diagonal into ``(a, b, c')`` and ``(a, c', d)``.
+
+    Returns:
+        ``(F, 3)`` int64 vertex indices, ``F = 2 (n - 1)^2``.
+    """
+    if n < 2:
+        raise ValueError(f"a grid needs at least 2 vertices per side, got n={n}")
+    idx = np.arange(n * n, dtype=np.int64).reshape(n, n)
+    a, b = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel()
+    c, d = idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    return np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+
+
+def triangles_to_edges(faces: np.ndarray) -> np.ndarray:
+    """Two-way, deduplicated edges of a triangle mesh (MeshGraphNets' helper; every user calls this one).
+
+    Args:
+        faces: ``(F, 3)`` integer vertex indices.
+
+    Returns:
+        ``(2, E)`` int64 ``[senders, receivers]``: every undirected mesh edge once in each direction, sorted
+        by (sender, receiver).
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    if faces.ndim != 2 or faces.shape[1] != 3:
+        raise ValueError(f"faces must have shape (F, 3), got {faces.shape}")
+    pairs = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    undirected = np.unique(np.sort(pairs, axis=1), axis=0)
+    two_way = np.concatenate([undirected, undirected[:, ::-1]])
+    order = np.lexsort((two_way[:, 1], two_way[:, 0]))
+    return np.ascontiguousarray(two_way[order].T)
+
+
+def grid_symmetries(n: int) -> np.ndarray:
+    """The 8 symmetries of the square grid (dihedral group D4) as vertex index permutations.
+
+    ``positions[perm[k]]`` relabels a mesh by symmetry ``k``; ``perm[0]`` is the identity.
+
+    Returns:
+        ``(8, V)`` int64.
+    """
+    idx = np.arange(n * n, dtype=np.int64).reshape(n, n)
+    perms = []
+    for grid in (idx, idx.T):
+        for k in range(4):
+            perms.append(np.rot90(grid, k).ravel())
+    return np.stack(perms)
+
+
+class TemplateGraph:
+    """The flat template mesh of an ``n x n`` cloth grid.
+
+    Args:
+        n: vertices per side (21 by default in clothlift, 51 in the thesis preset).
+        side: edge length of the square cloth in metres.
+        z0: height of the flat cloth's vertices above the table in metres (the cloth radius).
+        edges: optional ``(2, E)`` edge list to use instead of ``triangles_to_edges(faces)`` (tests use it to
+            permute the edge order).
+
+    Attributes:
+        vertices: ``(V, 3)`` float32 template positions in metres, ``V = n * n``, row-major.
+        faces: ``(F, 3)`` int64 triangles.
+        edges: ``(2, E)`` int64 ``[senders, receivers]``, two-way.
+    """
+
+    def __init__(self, n: int, side: float = 0.5, z0: float = 0.0, edges: np.ndarray | None = None):
+        if side <= 0:
+            raise ValueError(f"cloth side must be positive metres, got {side}")
+        self.n, self.side, self.z0 = int(n), float(side), float(z0)
+        self.faces = grid_faces(self.n)
+        coords = -side / 2 + np.arange(n) * side / (n - 1)
+        rows, cols = np.meshgrid(coords, coords, indexing="ij")
+        self.vertices = np.stack([rows.ravel(), cols.ravel(), np.full(n * n, z0)], 1).astype(np.float32)
+        self.edges = triangles_to_edges(self.faces) if edges is None else np.asarray(edges, dtype=np.int64)
+        if self.edges.ndim != 2 or self.edges.shape[0] != 2:
+            raise ValueError(f"edges must have shape (2, E), got {self.edges.shape}")
+        if self.edges.size and (self.edges.min() < 0 or self.edges.max() >= self.num_vertices):
+            raise ValueError(f"edge indices must lie in [0, {self.num_vertices}); got "
+                             f"[{self.edges.min()}, {self.edges.max()}]")
+
+    @property
+    def num_vertices(self) -> int:
+        return self.n * self.n
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.edges.shape[1])
+
+    def symmetries(self) -> np.ndarray:
+        """``(8, V)`` vertex permutations of the square grid's symmetries (see `grid_symmetries`)."""
+        return grid_symmetries(self.n)
+
+    def __repr__(self) -> str:
+        return (f"TemplateGraph(n={self.n}, side={self.side}, z0={self.z0}, V={self.num_vertices}, "
+                f"F={len(self.faces)}, E={self.num_edges})")

@@ -1,0 +1,58 @@
+"""Metric depth from the headless renderer, and back-projection into the world frame."""
+
+import numpy as np
+import pytest
+
+from cloth_env.camera import DepthCamera, backproject
+from cloth_env.config import CameraConfig, SceneConfig
+from cloth_env.sim import ClothSim
+
+
+@pytest.fixture(scope="module")
+def flat():
+    sim = ClothSim()
+    camera = DepthCamera(sim.model, sim.config.camera)
+    yield sim, camera
+    camera.close()
+
+
+def test_flat_cloth_depth_is_the_camera_to_surface_distance(flat):
+    sim, camera = flat
+    depth = camera.render(sim.data)
+    assert depth.shape == (128, 128) and depth.dtype == np.float32
+    surface = camera.position[2] - (sim.vertices()[:, 2].mean() + sim.cloth.radius)
+    points = camera.backproject(depth).reshape(128, 128, 3)
+    on_cloth = (np.abs(points[..., 0]) < 0.24) & (np.abs(points[..., 1]) < 0.24)
+    assert on_cloth.sum() > 4000
+    assert np.abs(depth[on_cloth] - surface).max() < 0.002
+    table = (np.abs(points[..., 0]) > 0.27) | (np.abs(points[..., 1]) > 0.27)
+    assert np.abs(depth[table] - camera.position[2]).max() < 0.002
+
+
+def test_backprojection_orientation_columns_are_x_rows_are_minus_y(flat):
+    sim, camera = flat
+    v = sim.vertices()
+    v[0, 2] += 0.1  # lift the corner at (x, y) = (-0.25, -0.25) by 10 cm
+    sim.set_state(v)
+    depth = camera.render(sim.data)
+    row, col = np.unravel_index(np.argmin(depth), depth.shape)
+    assert col < 64 and row > 64  # world -x is image left, world -y is image bottom
+    point = camera.backproject(depth)[row * 128 + col]
+    assert np.linalg.norm(point[:2] - v[0, :2]) < 0.03
+    assert abs(point[2] - (v[0, 2] + sim.cloth.radius)) < 0.01  # the nearest pixel centre, not the apex
+    sim.reset()
+
+
+def test_thesis_resolution_renders():
+    scene = SceneConfig(camera=CameraConfig(width=1080, height=1080))
+    sim = ClothSim(scene)
+    camera = DepthCamera(sim.model, scene.camera)
+    depth = camera.render(sim.data)
+    camera.close()
+    assert depth.shape == (1080, 1080)
+    assert abs(float(depth[540, 540]) - (1.0 - 2 * sim.cloth.radius)) < 0.002
+
+
+def test_backproject_refuses_a_mismatched_image(flat):
+    with pytest.raises(ValueError, match="renders"):
+        backproject(np.zeros((10, 10), np.float32), flat[1].describe())

@@ -1,0 +1,85 @@
+"""Physics invariants of the cloth scene: compilation, grasping, stretch, table contact, stability."""
+
+import numpy as np
+import pytest
+
+from cloth_env.config import ClothConfig
+from cloth_env.sim import ClothSim, SimulationUnstableError
+
+
+@pytest.mark.parametrize("n", [21, 51])
+def test_scene_compiles_with_row_major_flat_template(n):
+    sim = ClothSim(ClothConfig(grid_n=n))
+    v = sim.vertices()
+    assert v.shape == (n * n, 3) and v.dtype == np.float32
+    spacing = 0.5 / (n - 1)
+    row, col = 2, 5
+    np.testing.assert_allclose(v[row * n + col, :2], [-0.25 + row * spacing, -0.25 + col * spacing], atol=1e-6)
+    np.testing.assert_allclose(v[:, 2], sim.cloth.radius, atol=1e-6)
+    assert sim.model.opt.timestep == pytest.approx(sim.cloth.timestep)
+
+
+def test_grasped_vertex_follows_gripper_and_edges_stay_within_10_percent():
+    sim = ClothSim()
+    corner = sim.grasp(0, (-0.25, -0.25))
+    assert corner == 0
+    target = np.array([-0.1, -0.05, 0.40])
+    sim.move({0: target}, speed=0.5)
+    assert sim.edge_stretch().max() < 1.10  # hanging, while moving
+    sim.hold(0.3)
+    v = sim.vertices()
+    assert np.linalg.norm(v[corner] - target) < 0.01
+    assert v[:, 2].min() > -sim.cloth.radius  # the hanging cloth's tail lies on the table, not in it
+    assert sim.edge_stretch().max() < 1.10  # hanging at rest
+    sim.release()
+    sim.settle(max_time=2.0)
+    assert sim.edge_stretch().max() < 1.10
+    assert sim.vertices()[:, 2].min() > -sim.cloth.radius
+
+
+def test_two_handed_lift_and_settle_keep_the_cloth_sound():
+    sim = ClothSim()
+    sim.grasp(0, (-0.2, 0.0))
+    sim.grasp(1, (0.2, 0.0))
+    sim.move({0: (-0.2, 0.0, 0.25), 1: (0.2, 0.0, 0.25)}, speed=0.5)
+    sim.move({0: (-0.1, 0.1, 0.25), 1: (0.3, 0.1, 0.25)}, speed=0.5)
+    assert sim.edge_stretch().max() < 1.10
+    sim.release()
+    elapsed = sim.settle(max_time=2.0)
+    assert elapsed <= 2.0 + 1e-9
+    assert sim.edge_stretch().max() < 1.10
+    assert sim.vertices()[:, 2].min() > -sim.cloth.radius
+    assert sim.max_vertex_speed() < 1.0
+
+
+def test_grasp_picks_the_top_most_vertex_near_the_point():
+    sim = ClothSim()
+    v = sim.vertices()
+    v[220, 2] += 0.02  # the centre vertex raised 2 cm: it is the top-most near the centre
+    sim.set_state(v)
+    assert sim.vertex_at((0.01, 0.01)) == 220
+    assert set(sim.grid_neighbours(0)) == {0, 1, 21, 22}
+    assert len(sim.grid_neighbours(220)) == 9
+
+
+def test_unstable_state_raises_and_reset_recovers():
+    sim = ClothSim()
+    sim.data.qvel[:] = 1e3
+    with pytest.raises(SimulationUnstableError, match="exploding"):
+        sim.step()
+    sim.data.qpos[0] = np.nan
+    with pytest.raises(SimulationUnstableError, match="NaN"):
+        sim.check_stable()
+    sim.reset()
+    sim.step(10)
+    assert np.isfinite(sim.vertices()).all()
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="grid_n"):
+        ClothConfig(grid_n=2)
+    sim = ClothSim()
+    with pytest.raises(ValueError, match="gripper"):
+        sim.grasp(2, (0, 0))
+    with pytest.raises(ValueError, match="shape"):
+        sim.set_state(np.zeros((3, 3)))

@@ -1,0 +1,59 @@
+import json
+
+import pytest
+import torch
+
+from estimator.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from estimator.inference import ClothStateEstimator
+from estimator.model import build_model, preset_config
+
+
+def saved(tmp_path, arch="gat", **overrides):
+    torch.manual_seed(0)
+    config = preset_config("tiny", arch, **{"grid_n": 5, "image_height": 32, "image_width": 32, **overrides})
+    model = build_model(config)
+    model.train()
+    with torch.no_grad():  # move BatchNorm statistics away from their defaults
+        model(0.9 + 0.1 * torch.rand(4, 32, 32))
+    model.eval()
+    return model, save_checkpoint(tmp_path / f"ckpt_{arch}", model, {"note": "test"})
+
+
+@pytest.mark.parametrize("arch", ["gat", "mlp"])
+def test_round_trip_gives_identical_predictions(tmp_path, arch):
+    model, path = saved(tmp_path, arch)
+    loaded, doc = load_checkpoint(path)
+    x = 0.9 + 0.1 * torch.rand(2, 32, 32)
+    with torch.no_grad():
+        assert torch.equal(model(x), loaded(x))
+    assert loaded.config == model.config and doc["training"] == {"note": "test"}
+    assert path.with_suffix(".json").is_file() and path.stat().st_size < 25e6
+
+
+def test_other_template_or_image_size_is_refused(tmp_path):
+    _, path = saved(tmp_path)
+    with pytest.raises(CheckpointError, match=r"5x5 template .* uses 21x21"):
+        load_checkpoint(path, grid_n=21)
+    with pytest.raises(CheckpointError, match=r"takes 32x32 depth images but .* 128x128"):
+        ClothStateEstimator.from_checkpoint(path, image_size=(128, 128))
+    with pytest.raises(CheckpointError, match="matching data"):
+        load_checkpoint(path, cloth_side=0.3)
+
+
+def test_mismatched_or_corrupt_files_are_refused(tmp_path):
+    _, path = saved(tmp_path)
+    meta = path.with_suffix(".json")
+    doc = json.loads(meta.read_text())
+    meta.write_text(json.dumps({**doc, "model": {**doc["model"], "latent": 64}}))
+    with pytest.raises(CheckpointError, match="does not fit the architecture"):
+        load_checkpoint(path)
+    meta.write_text(json.dumps({**doc, "format_version": 99}))
+    with pytest.raises(CheckpointError, match="format_version"):
+        load_checkpoint(path)
+    meta.write_text(json.dumps(doc))
+    path.write_bytes(path.read_bytes()[:-10])
+    with pytest.raises(CheckpointError, match="checksum"):
+        load_checkpoint(path)
+    meta.unlink()
+    with pytest.raises(CheckpointError, match="not found"):
+        load_checkpoint(path)

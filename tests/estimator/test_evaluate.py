@@ -1,0 +1,40 @@
+import pytest
+import torch
+
+from estimator.checkpoint import CheckpointError, save_checkpoint
+from estimator.evaluate import evaluate, format_table, write_figures
+from estimator.model import build_model, preset_config
+
+
+def checkpoint(tmp_path, arch="gat", grid_n=5):
+    torch.manual_seed(0)
+    model = build_model(preset_config("tiny", arch, grid_n=grid_n, image_height=32, image_width=32,
+                                      cloth_z0=0.005, depth_mean=0.99, depth_std=0.03))
+    return save_checkpoint(tmp_path / arch, model)
+
+
+def test_metrics_at_every_occlusion_level_and_shape(dataset_dir, tmp_path):
+    result = evaluate(checkpoint(tmp_path), dataset_dir, "test")
+    assert result["num_samples"] > 0 and result["l1"] > 0
+    for shape in ("rect", "blob"):
+        levels = result["occlusion"][shape]
+        assert list(levels) == ["0", "10", "25", "40"]
+        assert levels["0"]["mve_cm"] == result["mve_cm"]
+        for level, metrics in levels.items():
+            assert metrics["occluded_fraction"] == pytest.approx(int(level) / 100, abs=0.04)
+            assert metrics["mve_sym_cm"] <= metrics["mve_cm"] + 1e-9
+    assert "blob 25%" in format_table(result)
+
+
+def test_checkpoint_for_another_grid_is_refused(dataset_dir, tmp_path):
+    with pytest.raises(CheckpointError, match=r"7x7 template .* dataset .* uses 5x5"):
+        evaluate(checkpoint(tmp_path, grid_n=7), dataset_dir)
+
+
+def test_figures_are_written(dataset_dir, tmp_path):
+    paths = write_figures(checkpoint(tmp_path), dataset_dir, tmp_path / "fig", baseline=checkpoint(tmp_path, "mlp"),
+                          num_samples=2)
+    names = sorted(p.name for p in paths)
+    assert names == ["fig4_1_predictions.png", "fig4_3_gat_vs_mlp.png", "fig4_4_message_passing.png",
+                     "fig4_5_occlusion.png"]
+    assert all(p.stat().st_size > 10_000 for p in paths)

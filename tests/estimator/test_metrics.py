@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+import torch
+
+from estimator.metrics import l1, l1_loss, mve_cm, mve_sym_cm, per_sample_mve_sym, summary
+from estimator.template import TemplateGraph
+
+
+def lifted_grid(n: int = 5) -> np.ndarray:
+    """An asymmetric mesh: the flat grid with one corner lifted."""
+    v = TemplateGraph(n).vertices.copy()
+    v[:, 2] = np.linspace(0, 0.1, n * n) ** 2
+    return v
+
+
+def test_l1_and_mve_of_a_constant_offset():
+    true = lifted_grid()[None]
+    pred = true + np.array([0.01, 0.02, -0.02], np.float32)
+    assert l1(pred, true) == pytest.approx(0.05, abs=1e-6)
+    assert mve_cm(pred, true) == pytest.approx(3.0, abs=1e-4)   # |(1, 2, -2)| cm = 3 cm
+    assert float(l1_loss(torch.from_numpy(pred), torch.from_numpy(true))) == pytest.approx(0.05, abs=1e-6)
+
+
+def test_mve_sym_of_a_mirrored_or_rotated_grid_is_zero():
+    n = 5
+    true = lifted_grid(n)
+    idx = np.arange(n * n).reshape(n, n)
+    for relabel in (idx[::-1].ravel(), idx.T.ravel(), np.rot90(idx).ravel()):
+        pred = true[relabel]
+        assert mve_cm(pred, true) > 1.0
+        assert mve_sym_cm(pred, true) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_mve_sym_never_exceeds_mve_and_is_per_sample():
+    rng = np.random.default_rng(0)
+    true = rng.normal(size=(4, 16, 3)).astype(np.float32)
+    pred = true + rng.normal(scale=0.1, size=true.shape).astype(np.float32)
+    pred[1] = true[1][np.arange(16).reshape(4, 4).T.ravel()]  # only sample 1 is relabelled
+    per = per_sample_mve_sym(pred, true)
+    assert per.shape == (4,) and per[1] == pytest.approx(0.0, abs=1e-7)
+    assert mve_sym_cm(pred, true) <= mve_cm(pred, true)
+
+
+def test_summary_keys_and_single_mesh_input():
+    v = lifted_grid()
+    assert summary(v, v) == {"l1": 0.0, "mve_cm": 0.0, "mve_sym_cm": 0.0}
+
+
+def test_shape_mismatch_is_refused():
+    with pytest.raises(ValueError, match="shape"):
+        l1(np.zeros((2, 9, 3)), np.zeros((2, 16, 3)))
+    with pytest.raises(ValueError, match="square"):
+        mve_sym_cm(np.zeros((1, 8, 3)), np.zeros((1, 8, 3)))

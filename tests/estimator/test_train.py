@@ -1,0 +1,74 @@
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from estimator.cli import main as cli_main
+from estimator.metrics import l1_loss
+from estimator.model import build_model, preset_config
+from estimator.train import TrainConfig, lr_at, train
+
+
+def test_a_tiny_model_overfits_16_samples(synthetic):
+    data = synthetic(5, 32, 16, seed=2)
+    x, y = torch.from_numpy(data["depth"]), torch.from_numpy(data["vertices"])
+    torch.manual_seed(0)
+    model = build_model(preset_config("tiny", grid_n=5, image_height=32, image_width=32,
+                                      depth_mean=float(x.mean()), depth_std=float(x.std()))).train()
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(150):
+        loss = l1_loss(model(x), y)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[0] / np.mean(losses[-5:]) >= 10
+
+
+def test_learning_rate_schedule_drops_for_the_last_half():
+    c = TrainConfig(data="d", out="o", epochs=10)
+    assert [lr_at(c, e) for e in range(10)] == [1e-4] * 5 + [1e-5] * 5
+
+
+def quick(dataset_dir, out, **kwargs) -> TrainConfig:
+    return TrainConfig(data=str(dataset_dir), out=str(out), preset="tiny", epochs=2, lr=1e-3,
+                       cutout_prob=0.5, max_train_samples=16, progress=False, **kwargs)
+
+
+def test_resume_gives_the_same_weights_as_an_uninterrupted_run(dataset_dir, tmp_path):
+    whole = train(quick(dataset_dir, tmp_path / "whole"))
+
+    class Interrupt(Exception):
+        pass
+
+    def stop(epoch, row):
+        raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train(quick(dataset_dir, tmp_path / "cut"), on_epoch_end=stop)
+    with pytest.raises(FileExistsError, match="--resume"):
+        train(quick(dataset_dir, tmp_path / "cut"))
+    with pytest.raises(ValueError, match="batch_size"):
+        train(quick(dataset_dir, tmp_path / "cut", resume=True, batch_size=4))
+    resumed = train(quick(dataset_dir, tmp_path / "cut", resume=True))
+    a, b = load_file(str(whole.with_name("last.safetensors"))), load_file(str(resumed.with_name("last.safetensors")))
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    rows = list(csv.DictReader(open(tmp_path / "cut" / "metrics.csv")))
+    assert [r["epoch"] for r in rows] == ["1", "2"] and float(rows[1]["lr"]) == 1e-5
+    info = json.loads(resumed.with_suffix(".json").read_text())["training"]
+    assert info["train_samples"] == 16 and info["train_config"]["preset"] == "tiny"
+
+
+def test_cli_train_then_evaluate_json(dataset_dir, tmp_path, capsys):
+    assert cli_main(["train", "--data", str(dataset_dir), "--out", str(tmp_path / "mlp"), "--model", "mlp",
+                     "--preset", "tiny", "--epochs", "1", "--max-samples", "8", "--no-progress",
+                     "--set", "mlp_hidden=[32]"]) == 0
+    ckpt = capsys.readouterr().out.strip().splitlines()[-1]
+    assert cli_main(["evaluate", "--checkpoint", ckpt, "--data", str(dataset_dir), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["arch"] == "mlp" and result["split"] == "test"
+    assert {"l1", "mve_cm", "mve_sym_cm"} <= set(result)
