@@ -162,14 +162,18 @@ def _describe_camera(config: GeneratorConfig) -> dict[str, Any]:
 
 
 def _check_or_write_request(out: Path, request: dict[str, Any]) -> None:
-    """Refuse to resume into a directory started with other arguments (that would mix datasets)."""
+    """Refuse to resume into a directory started with another seed or config (that would mix datasets).
+
+    The sample count may change: shard ``k`` is the same whatever the total, so a dataset can be grown
+    or cut to a shorter prefix by rerunning with another ``--samples``.
+    """
     path = out / "generation.json"
     request = json.loads(json.dumps(request))  # tuples -> lists, as read back
     if path.exists():
         previous = json.loads(path.read_text())
         if previous != request:
             changed = sorted(k for k in set(previous) | set(request) if previous.get(k) != request.get(k))
-            raise ValueError(f"{out} holds a generation started with other arguments (differs in {changed}); "
+            raise ValueError(f"{out} holds a generation started with another seed or config (differs in {changed}); "
                              "rerun with the same arguments to resume, or use another --out directory")
     else:
         path.write_text(json.dumps(request, indent=1))
@@ -180,7 +184,8 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
     """Generate (or finish generating) a dataset of ``samples`` samples in ``out``.
 
     Shards already on disk are verified and kept, so the same call after an interruption completes the
-    dataset without lost or duplicated samples. Returns the manifest.
+    dataset without lost or duplicated samples; a call with a larger ``samples`` grows it. Returns the
+    manifest.
     """
     config = config or GeneratorConfig()
     if samples < 1 or workers < 1:
@@ -188,7 +193,7 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     config_dict = asdict(config)
-    _check_or_write_request(out, {"samples": samples, "seed": seed, "generator": config_dict})
+    _check_or_write_request(out, {"seed": seed, "generator": config_dict})
     for stale in out.glob("*.tmp"):
         stale.unlink()
     counts = [min(config.shard_size, samples - k * config.shard_size)

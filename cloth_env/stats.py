@@ -10,10 +10,12 @@ from estimator.dataset import ClothDataset
 
 
 def layer_separation(vertices: np.ndarray, grid_n: int, spacing: float) -> np.ndarray:
-    """Vertical gaps ``(P,)`` (m) between vertex pairs of *different layers* that overlap in (x, y).
+    """Distances ``(P,)`` (m) between vertex pairs of *different layers* that overlap in (x, y).
 
     A pair overlaps when the two vertices are closer than half an edge horizontally while being more than
-    two grid steps apart on the cloth (so they are not neighbours on one smooth layer).
+    two grid steps apart on the cloth (so they are not neighbours on one smooth layer). For stacked
+    horizontal layers the distance is their vertical gap; for steep layers side by side it is their
+    sideways gap. Separated layers are about two flex radii apart; much less means interpenetration.
 
     Args:
         vertices: ``(V, 3)`` metres, row-major grid order.
@@ -23,7 +25,7 @@ def layer_separation(vertices: np.ndarray, grid_n: int, spacing: float) -> np.nd
     close = np.einsum("ijk,ijk->ij", diff, diff) < (0.5 * spacing) ** 2
     apart = np.maximum(np.abs(rows[:, None] - rows[None, :]), np.abs(cols[:, None] - cols[None, :])) > 2
     i, j = np.nonzero(np.triu(close & apart, 1))
-    return np.abs(vertices[i, 2] - vertices[j, 2])
+    return np.linalg.norm(vertices[i] - vertices[j], axis=1)
 
 
 def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[str, Any]:
@@ -32,8 +34,8 @@ def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[st
     Returns:
         ``share_wrinkled``: share of samples with a vertex higher than ``lifted_threshold`` (m) above the
         table; ``overlap_pairs``: overlapping vertex pairs of different layers (see `layer_separation`);
-        ``share_pairs_closer_than_radius``: of those, the share whose vertical gap is below the flex
-        radius (interpenetration; separated layers are about two radii apart); ``min_vertex_z_m`` and
+        ``share_pairs_closer_than_radius``: of those, the share closer than one flex radius
+        (interpenetration: separated layers are about two radii apart); ``min_vertex_z_m`` and
         height percentiles.
     """
     n, radius = data.grid_n, float(data.manifest["cloth_radius"])

@@ -55,6 +55,14 @@ class MLP(nn.Sequential):
         super().__init__(*mods)
 
 
+def position_features(u: torch.Tensor, octaves: int) -> torch.Tensor:
+    """``[u, sin(2^k pi u_xy), cos(2^k pi u_xy)]_{k < octaves}``: ``(V, 3 + 4 octaves)`` from ``(V, 3)``."""
+    feats = [u]
+    for k in range(octaves):
+        feats += [torch.sin(2**k * torch.pi * u[:, :2]), torch.cos(2**k * torch.pi * u[:, :2])]
+    return torch.cat(feats, dim=1)
+
+
 def scatter_softmax(logits: torch.Tensor, index: torch.Tensor, num_nodes: int) -> torch.Tensor:
     """Softmax of edge logits over the edges that share a receiver, numerically stable.
 
@@ -137,7 +145,7 @@ class TemplateGAT(nn.Module):
 
     def __init__(self, template: TemplateGraph, feature_dim: int, latent: int = 128,
                  edge_latent: int | None = None, steps: int = 15, mlp_layers: int = 1,
-                 attention_hidden: int = 32):
+                 attention_hidden: int = 32, position_octaves: int = 0):
         super().__init__()
         if steps < 1 or mlp_layers < 1:
             raise ValueError(f"steps and mlp_layers must be >= 1, got steps={steps}, mlp_layers={mlp_layers}")
@@ -154,7 +162,9 @@ class TemplateGAT(nn.Module):
         self.register_buffer("senders", senders, persistent=False)
         self.register_buffer("receivers", receivers, persistent=False)
         self.register_buffer("edge_geometry", torch.cat([rel, dist], -1) / edge_scale, persistent=False)
-        self.node_pos_in = nn.Linear(3, latent)
+        self.position_octaves = position_octaves
+        self.register_buffer("node_geometry", position_features(u / self.scale, position_octaves), persistent=False)
+        self.node_pos_in = nn.Linear(self.node_geometry.shape[1], latent)
         self.node_feat_in = nn.Linear(feature_dim, latent, bias=False)
         self.node_rest = MLP(latent, latent, latent, mlp_layers - 1, layer_norm=True) if mlp_layers > 1 \
             else nn.Sequential(nn.Linear(latent, latent), nn.LayerNorm(latent))
@@ -174,7 +184,7 @@ class TemplateGAT(nn.Module):
 
     def encode(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Node and edge states ``h^0 (B, V, latent)``, ``e^0 (B, E, edge_latent)`` (eqs. 3.1, 3.2)."""
-        x = self.node_pos_in(self.template / self.scale) + self.node_feat_in(features).unsqueeze(1)
+        x = self.node_pos_in(self.node_geometry) + self.node_feat_in(features).unsqueeze(1)
         h = self.node_rest(torch.relu(x))
         e = self.edge_encoder(self.edge_geometry).expand(features.shape[0], -1, -1).contiguous()
         return h, e

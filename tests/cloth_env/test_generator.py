@@ -85,8 +85,11 @@ def test_killed_generation_resumes_without_lost_or_duplicated_samples(reference,
     generate_dataset(out, SAMPLES, SMALL, seed=3, workers=1, show_progress=False)
     _assert_same(_arrays(reference), _arrays(out))
     assert not list(out.glob("*.tmp"))
-    with pytest.raises(ValueError, match="other arguments"):
-        generate_dataset(out, SAMPLES + 1, SMALL, seed=3, show_progress=False)
+    with pytest.raises(ValueError, match="another seed or config"):
+        generate_dataset(out, SAMPLES, SMALL, seed=4, show_progress=False)
+    shorter = generate_dataset(out, SAMPLES - 1, SMALL, seed=3, show_progress=False)  # a prefix: no new work
+    assert shorter["num_samples"] == SAMPLES - 1
+    _assert_same(_arrays(reference)[:SAMPLES - 1], _arrays(out))
 
 
 def test_truncated_or_corrupted_shard_names_the_file(reference, tmp_path):
@@ -129,4 +132,4 @@ def test_layer_separation_finds_a_fold():
     folded[top, 0] = (5 - rows[top]) * s + 0.001
     folded[top, 2] = 0.008
     gaps = layer_separation(folded, n, s)
-    assert len(gaps) == n and np.allclose(gaps, 0.008)  # row 4 over row 1; row 3 over row 2 is a neighbour
+    assert len(gaps) == n and np.allclose(gaps, 0.008, atol=1e-4)  # row 4 over row 1; row 3 over row 2 is a neighbour
