@@ -8,14 +8,14 @@ from typing import Any
 import numpy as np
 
 from cloth_env.camera import DepthCamera
-from cloth_env.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.config import PRESETS, CameraConfig, ClothConfig, SceneConfig, scene_preset
 from cloth_env.generator import GeneratorConfig, apply_action, random_action
 from cloth_env.sim import ClothSim
 
 
-def bench_physics(grid_n: int, seconds: float = 1.0) -> dict[str, float]:
-    """Steps/s and real-time factor while a one-point grasp lifts the cloth and drags it in a circle."""
-    sim = ClothSim(ClothConfig(grid_n=grid_n))
+def bench_physics(cloth: ClothConfig, seconds: float = 1.0) -> dict[str, float]:
+    """Steps/s and real-time factor while a one-point grasp holds the cloth up and drags it in a circle."""
+    sim = ClothSim(cloth)
     sim.grasp(0, (0.1, 0.1))
     sim.move({0: (0.1, 0.1, 0.3)}, 0.5)  # warm-up: the cloth hangs
     dt, steps = sim.cloth.timestep, int(seconds / sim.cloth.timestep)
@@ -67,8 +67,9 @@ def bench_sim(quick: bool = False) -> dict[str, Any]:
     """All simulation figures as one JSON-able dictionary."""
     seconds = 0.5 if quick else 2.0
     result: dict[str, Any] = {}
-    for n in (21, 51):
-        result[f"physics_{n}x{n}"] = bench_physics(n, seconds if n == 21 else seconds / 4)
+    for preset in PRESETS:  # 21x21 at a 5 ms step, 51x51 at 2.5 ms
+        cloth = scene_preset(preset).cloth
+        result[f"physics_{cloth.grid_n}x{cloth.grid_n}"] = bench_physics(cloth, seconds if preset == "default" else 0.1)
     for size in (128, 1080):
         result[f"depth_fps_{size}"] = bench_depth(size, 10 if quick or size > 512 else 50)
     result.update(bench_generation(4 if quick else 16))

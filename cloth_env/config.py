@@ -28,8 +28,10 @@ class ClothConfig:
     """Side length of the square cloth (m)."""
     mass: float = 0.1
     """Total cloth mass (kg), split evenly over the vertices."""
-    radius: float = 0.004
-    """Flex collision radius (m): half the thickness of a cloth layer for contacts and rendering."""
+    radius: float | None = None
+    """Flex collision radius (m): half the thickness of a cloth layer for contacts and rendering.
+    None: 0.004 m, capped at 20 % of the edge length (0.002 m at 51x51), so that non-adjacent
+    elements of a flat cloth are not in contact."""
     friction: float = 0.8
     """Sliding friction coefficient, cloth-table and cloth-cloth."""
     edge_solref: tuple[float, float] = (0.01, 1.0)
@@ -60,6 +62,8 @@ class ClothConfig:
     def __post_init__(self) -> None:
         if self.grid_n < 3:
             raise ValueError(f"grid_n must be at least 3, got {self.grid_n}")
+        if self.radius is None:
+            object.__setattr__(self, "radius", min(0.004, 0.2 * self.spacing))
         if self.side <= 0 or self.mass <= 0 or self.radius <= 0 or self.timestep <= 0:
             raise ValueError("side, mass, radius and timestep must be positive")
         if self.selfcollide not in ("auto", "none", "bvh", "sap", "narrow"):
@@ -111,3 +115,18 @@ class SceneConfig:
 
     cloth: ClothConfig = field(default_factory=ClothConfig)
     camera: CameraConfig = field(default_factory=CameraConfig)
+
+
+PRESETS = ("default", "thesis")
+
+
+def scene_preset(name: str = "default") -> SceneConfig:
+    """``default``: 21x21 cloth, 5 ms step, 128x128 depth. ``thesis``: 51x51 cloth (2601 vertices) with
+    a 2.5 ms step and edge ``solref`` 5 ms (finer edges need a finer step to stay within 10 %
+    stretch), 1080x1080 depth."""
+    if name == "default":
+        return SceneConfig()
+    if name == "thesis":
+        return SceneConfig(cloth=ClothConfig(grid_n=51, timestep=0.0025, edge_solref=(0.005, 1.0)),
+                           camera=CameraConfig(width=1080, height=1080))
+    raise ValueError(f"unknown preset {name!r}; valid presets are {PRESETS}")

@@ -118,9 +118,14 @@ class ClothSim:
         The gripper moves to the grasp vertex (see `vertex_at`) and holds it and its grid neighbours at
         their current offsets, like a pinch of fabric.
         """
+        return self.grasp_vertex(gripper, self.vertex_at(xy))
+
+    def grasp_vertex(self, gripper: int, vertex: int) -> int:
+        """Close ``gripper`` on vertex ``vertex`` and its grid neighbours (see `grasp`); return ``vertex``."""
         self._check_gripper(gripper)
+        if not 0 <= vertex < self.num_vertices:
+            raise ValueError(f"vertex must be in [0, {self.num_vertices}), got {vertex}")
         self.release(gripper)
-        vertex = self.vertex_at(xy)
         held = self.grid_neighbours(vertex)
         v = self.vertices().astype(np.float64)
         centre = v[vertex]

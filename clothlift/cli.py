@@ -11,11 +11,15 @@ import sys
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from cloth_env.config import CameraConfig, ClothConfig, SceneConfig
+    import dataclasses
+
+    from cloth_env.config import scene_preset
     from cloth_env.generator import GeneratorConfig, generate_dataset
 
-    scene = SceneConfig(cloth=ClothConfig(grid_n=args.grid), camera=CameraConfig(width=args.image_size,
-                                                                                   height=args.image_size))
+    scene = scene_preset(args.preset)
+    if args.image_size:
+        scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=args.image_size,
+                                                                      height=args.image_size))
     config = GeneratorConfig(scene=scene, two_handed_share=args.two_handed_share, shard_size=args.shard_size)
     manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=args.workers,
                                 show_progress=not args.no_progress)
@@ -77,8 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, required=True, help="number of settled cloth states to write")
     p.add_argument("--workers", type=int, default=1, help="parallel simulator processes (data does not depend on it)")
     p.add_argument("--seed", type=int, default=0, help="generation seed")
-    p.add_argument("--grid", type=int, default=21, help="vertices per cloth side (thesis: 51)")
-    p.add_argument("--image-size", type=int, default=128, help="depth image side in pixels (thesis: 1080)")
+    p.add_argument("--preset", choices=("default", "thesis"), default="default",
+                   help="default: 21x21 cloth, 128x128 depth; thesis: 51x51 cloth, 1080x1080 depth")
+    p.add_argument("--image-size", type=int, help="depth image side in pixels (overrides the preset's)")
     p.add_argument("--two-handed-share", type=float, default=0.2, help="share of two-handed actions")
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -29,7 +29,8 @@ def _median_seconds(fn, repeats: int, warmup: int = 3) -> float:
     return sorted(times)[len(times) // 2]
 
 
-def time_model(arch: str, preset: str, device: str, repeats: int, batch: int) -> dict[str, float]:
+def time_model(arch: str, preset: str, device: str, repeats: int, batch: int, warmup: int = 3
+               ) -> dict[str, float]:
     """Batch-1 latency and batch-``batch`` throughput of a freshly built model on ``device``."""
     torch.manual_seed(0)
     model = build_model(preset_config(preset, arch)).to(device).eval()
@@ -45,8 +46,8 @@ def time_model(arch: str, preset: str, device: str, repeats: int, batch: int) ->
             sync()
         return fn
 
-    one = _median_seconds(run(1), repeats)
-    many = _median_seconds(run(batch), max(2, repeats // 5))
+    one = _median_seconds(run(1), repeats, warmup)
+    many = _median_seconds(run(batch), max(2, repeats // 5), min(warmup, 1))
     return {"batch1_ms": one * 1e3, "batch1_hz": 1.0 / one, f"batch{batch}_samples_per_s": batch / many,
             "parameters": count_parameters(model), "weights_mb": count_parameters(model) * 4 / 2**20}
 
@@ -75,6 +76,7 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
         for preset, reps, b in runs:
             for arch in ("gat", "mlp"):
                 tag = f"{arch}_{preset}" + ("_cuda" if device == "cuda" else "")
-                for key, value in time_model(arch, preset, device, reps, b).items():
+                warmup = 3 if preset == "default" else 1
+                for key, value in time_model(arch, preset, device, reps, b, warmup).items():
                     result[f"{tag}_{key}"] = value
     return result

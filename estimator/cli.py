@@ -31,7 +31,7 @@ def _train(args: argparse.Namespace) -> int:
     given = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final,
              "seed": args.seed, "cutout_prob": args.cutout_prob, "cutout_count": args.cutout_count,
              "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
-             "max_train_samples": args.max_samples, "device": args.device}
+             "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads}
     config = TrainConfig(data=args.data, out=args.out, model=args.model, preset=args.preset,
                          model_overrides=overrides, bf16=args.bf16, resume=args.resume,
                          progress=not args.no_progress, **{k: v for k, v in given.items() if v is not None})
@@ -41,7 +41,12 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    import torch
+
     from estimator.evaluate import evaluate, format_table, write_figures
+
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
 
     result = evaluate(args.checkpoint, args.data, args.split, seed=args.seed, max_samples=args.max_samples,
                       batch_size=args.batch_size, device=args.device)
@@ -85,6 +90,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-samples", type=int, help="use only this many training samples [all]")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (faster on CPUs with AMX)")
     p.add_argument("--device", help="torch device, e.g. cpu or cuda [cpu]")
+    p.add_argument("--threads", type=int, help="torch CPU threads; 1 if another job shares a 2-core CPU [all]")
     p.add_argument("--resume", action="store_true", help="continue the interrupted run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar or per-epoch lines")
     p.set_defaults(func=_train)
@@ -102,6 +108,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-samples", type=int, default=None)
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: all cores)")
     p.set_defaults(func=_evaluate)
 
 

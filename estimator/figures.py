@@ -46,6 +46,7 @@ def _mesh(ax, truth: np.ndarray, pred: np.ndarray | None, limits: np.ndarray, ti
     ax.view_init(elev=35, azim=-60)
     ax.set_title(title, fontsize=8)
     ax.tick_params(labelsize=5)
+    ax.locator_params(axis="z", nbins=3)
 
 
 def _depth(ax, depth: np.ndarray, title: str) -> None:

@@ -15,13 +15,13 @@ Encode, process, decode on the fixed template graph ``u`` (`TemplateGraph`), giv
 
 ``phi``, ``psi`` and ``delta`` are ReLU MLPs; the encoders end in LayerNorm, the decoder has none. The
 decoder predicts the offset of each vertex from its template position, in units of ``s = side / 2``; its
-last layer starts at zero, so an untrained network predicts the flat template. Inputs are scaled to O(1): ``u / s`` for node positions
-and displacements over the template's mean edge length.
+last layer starts at zero, so an untrained network predicts the flat template. Inputs are scaled to
+O(1): ``u / s`` for node positions, displacements over the template's mean edge length.
 
 Speed: the first linear layer of ``psi_e`` is split into ``W_e e + W_s h_j + W_r h_i``, with the node
-terms computed once per node and gathered (V << E); no in-place ops on linear outputs (views, whose
-backward copies), and the softmax is a vectorised scatter softmax; there
-is no Python loop over nodes, edges or samples.
+terms computed once per node and then gathered (V << E); the softmax is a vectorised scatter softmax;
+there is no Python loop over nodes, edges or samples, and no in-place op on a linear layer's output
+(a view, whose backward would copy).
 """
 
 from __future__ import annotations
@@ -53,14 +53,6 @@ class MLP(nn.Sequential):
         if layer_norm:
             mods.append(nn.LayerNorm(c_out))
         super().__init__(*mods)
-
-
-def position_features(u: torch.Tensor, octaves: int) -> torch.Tensor:
-    """``[u, sin(2^k pi u_xy), cos(2^k pi u_xy)]_{k < octaves}``: ``(V, 3 + 4 octaves)`` from ``(V, 3)``."""
-    feats = [u]
-    for k in range(octaves):
-        feats += [torch.sin(2**k * torch.pi * u[:, :2]), torch.cos(2**k * torch.pi * u[:, :2])]
-    return torch.cat(feats, dim=1)
 
 
 def scatter_softmax(logits: torch.Tensor, index: torch.Tensor, num_nodes: int) -> torch.Tensor:
@@ -145,7 +137,7 @@ class TemplateGAT(nn.Module):
 
     def __init__(self, template: TemplateGraph, feature_dim: int, latent: int = 128,
                  edge_latent: int | None = None, steps: int = 15, mlp_layers: int = 1,
-                 attention_hidden: int = 32, position_octaves: int = 0):
+                 attention_hidden: int = 32):
         super().__init__()
         if steps < 1 or mlp_layers < 1:
             raise ValueError(f"steps and mlp_layers must be >= 1, got steps={steps}, mlp_layers={mlp_layers}")
@@ -162,9 +154,7 @@ class TemplateGAT(nn.Module):
         self.register_buffer("senders", senders, persistent=False)
         self.register_buffer("receivers", receivers, persistent=False)
         self.register_buffer("edge_geometry", torch.cat([rel, dist], -1) / edge_scale, persistent=False)
-        self.position_octaves = position_octaves
-        self.register_buffer("node_geometry", position_features(u / self.scale, position_octaves), persistent=False)
-        self.node_pos_in = nn.Linear(self.node_geometry.shape[1], latent)
+        self.node_pos_in = nn.Linear(3, latent)
         self.node_feat_in = nn.Linear(feature_dim, latent, bias=False)
         self.node_rest = MLP(latent, latent, latent, mlp_layers - 1, layer_norm=True) if mlp_layers > 1 \
             else nn.Sequential(nn.Linear(latent, latent), nn.LayerNorm(latent))
@@ -184,7 +174,7 @@ class TemplateGAT(nn.Module):
 
     def encode(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Node and edge states ``h^0 (B, V, latent)``, ``e^0 (B, E, edge_latent)`` (eqs. 3.1, 3.2)."""
-        x = self.node_pos_in(self.node_geometry) + self.node_feat_in(features).unsqueeze(1)
+        x = self.node_pos_in(self.template / self.scale) + self.node_feat_in(features).unsqueeze(1)
         h = self.node_rest(torch.relu(x))
         e = self.edge_encoder(self.edge_geometry).expand(features.shape[0], -1, -1).contiguous()
         return h, e

@@ -59,8 +59,6 @@ class ModelConfig:
     """Hidden layers of every GAT MLP."""
     attention_hidden: int = 32
     """Hidden width of the GAT's attention-logit MLP."""
-    position_octaves: int = 0
-    """Sine/cosine octaves of the template's x, y added to the GAT's node input (0: just x, y, z)."""
     mlp_hidden: tuple[int, ...] = (1024, 1024)
     """Hidden widths of the baseline's MLP head."""
     depth_mean: float = 0.95
@@ -163,8 +161,7 @@ class EstimatorModel(nn.Module):
         f = self.encoder.feature_dim
         if config.arch == "gat":
             self.head: nn.Module = TemplateGAT(self.template, f, config.latent, config.edge_latent,
-                                               config.message_steps, config.mlp_layers, config.attention_hidden,
-                                               config.position_octaves)
+                                               config.message_steps, config.mlp_layers, config.attention_hidden)
         else:
             self.head = MLPHead(self.template, f, config.mlp_hidden)
 

@@ -45,7 +45,7 @@ STATE_NAME, CONFIG_NAME, METRICS_NAME = "train_state.pt", "train_config.json", "
 METRIC_COLUMNS = ("epoch", "lr", "train_l1", "val_l1", "val_mve_cm", "val_mve_sym_cm", "epoch_seconds",
                   "train_seconds_per_sample")
 # fields that may differ between an interrupted run and its resumption
-RESUME_FREE = ("resume", "progress", "tensorboard")
+RESUME_FREE = ("resume", "progress", "tensorboard", "threads")
 
 
 @dataclass(frozen=True)
@@ -88,6 +88,9 @@ class TrainConfig:
     """Run forward passes under bfloat16 autocast (about 1.5x faster training on CPUs with AMX/AVX512-BF16)."""
     device: str = "cpu"
     """Torch device to train on (``"cpu"`` or ``"cuda"``)."""
+    threads: int | None = None
+    """CPU threads for torch (None: torch's default, all cores). Use 1 when another process is busy on a
+    2-core machine: torch's thread pool slows down many times over when a core is taken."""
     resume: bool = False
     """Continue the run in ``out`` from its last completed epoch."""
     progress: bool = True
@@ -146,7 +149,8 @@ def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.nd
 def machine_info(device: str) -> dict[str, Any]:
     cpu = platform.processor()
     try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
     info = {"cpu": cpu, "cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads(),
@@ -216,7 +220,7 @@ def _load_state(config: TrainConfig, state_path: Path, fingerprint: str, model: 
                 optimizer: torch.optim.Optimizer) -> dict[str, Any]:
     state = torch.load(state_path, map_location="cpu", weights_only=True)
     saved = json.loads(state["train_config"])
-    now = config.to_dict()
+    now = json.loads(json.dumps(config.to_dict()))  # tuples -> lists, as saved
     diff = sorted(k for k in now if k not in RESUME_FREE and saved.get(k) != now[k])
     if diff:
         raise ValueError(f"cannot resume {config.out}: options {diff} differ from the interrupted run "
@@ -241,6 +245,8 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
     Returns:
         ``out/best.safetensors`` (lowest validation l1), or ``out/last.safetensors`` without a val split.
     """
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
     out = Path(config.out)
     state_path = out / STATE_NAME
     if state_path.exists() and not config.resume:

@@ -17,6 +17,18 @@ def test_scene_compiles_with_row_major_flat_template(n):
     np.testing.assert_allclose(v[row * n + col, :2], [-0.25 + row * spacing, -0.25 + col * spacing], atol=1e-6)
     np.testing.assert_allclose(v[:, 2], sim.cloth.radius, atol=1e-6)
     assert sim.model.opt.timestep == pytest.approx(sim.cloth.timestep)
+    sim.step(2)
+    assert sim.data.ncon == n * n  # a flat cloth touches the table only: no false self-contacts
+
+
+def test_thesis_preset_cloth_hangs_within_10_percent_stretch():
+    from cloth_env.config import scene_preset
+
+    sim = ClothSim(scene_preset("thesis").cloth)
+    assert sim.num_vertices == 2601 and sim.cloth.radius == pytest.approx(0.002)
+    sim.grasp(0, (0.1, 0.1))
+    sim.move({0: (0.1, 0.1, 0.06)}, speed=0.5)
+    assert sim.edge_stretch().max() < 1.10
 
 
 def test_grasped_vertex_follows_gripper_and_edges_stay_within_10_percent():

@@ -20,7 +20,7 @@ def test_a_tiny_model_overfits_16_samples(synthetic):
                                       depth_mean=float(x.mean()), depth_std=float(x.std()))).train()
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
     losses = []
-    for _ in range(150):
+    for _ in range(250):
         loss = l1_loss(model(x), y)
         optimizer.zero_grad()
         loss.backward()
