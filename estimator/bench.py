@@ -58,7 +58,7 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
 
     Args:
         repeats: timed batch-1 runs at the default preset (batched runs use a fifth as many).
-        thesis_repeats: the same at the thesis preset (51x51, ResNet-34 full width, 256x256 input).
+        thesis_repeats: the same at the thesis preset (51x51, ResNet-34 full width, 1080x1080 depth downsampled to 256x256).
         batch: batch size of the default preset's throughput figure.
         thesis_batch: batch size of the thesis preset's throughput figure.
         thesis: also time the thesis preset.

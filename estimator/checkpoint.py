@@ -50,6 +50,7 @@ def save_checkpoint(path: str | os.PathLike, model: EstimatorModel, training: di
     state = {k: v.detach().to("cpu").contiguous().clone() for k, v in model.state_dict().items()}
     tmp = weights.with_name(weights.name + ".tmp")
     save_file(state, str(tmp), metadata={"format": FORMAT, "model": json.dumps(model.config.to_dict())})
+    os.chmod(tmp, 0o644)  # safetensors writes 0600
     os.replace(tmp, weights)
     doc = {"format": FORMAT, "format_version": FORMAT_VERSION, "model": model.config.to_dict(),
            "weights": weights.name, "weights_sha256": file_sha256(weights),
@@ -141,7 +142,8 @@ def load_checkpoint(path: str | os.PathLike, *, grid_n: int | None = None,
              if k in state and state[k].shape != v.shape]
     if missing or unexpected or wrong:
         raise CheckpointError(f"{weights} does not fit the architecture in {meta}: missing {missing[:5]}, "
-                              f"unexpected {unexpected[:5]}, wrong shapes {wrong[:5]}; the pair is inconsistent")
+                              f"unexpected {unexpected[:5]}, wrong shapes {wrong[:5]}; the checkpoint was written by another "
+                              "clothlift version or its two files come from different runs: retrain it")
     with torch.no_grad():
         model.load_state_dict(state, strict=True)
     model.eval()

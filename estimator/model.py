@@ -119,8 +119,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     # L = 15 updates with 128-wide nodes and 32-wide edge states/messages
     "default": {},
     # the thesis' model: 51x51 template, ResNet-34 at full width (512-D), L = 15, latent 128,
-    # MeshGraphNets' two-hidden-layer MLPs; depth rendered at 1080 and downsampled to 256 by the generator
-    "thesis": dict(grid_n=51, image_height=256, image_width=256, input_size=None, encoder_depth=34,
+    # MeshGraphNets' two-hidden-layer MLPs; 1080x1080 depth (`clothlift generate --preset thesis`)
+    # area-downsampled to 256x256 inside the model
+    "thesis": dict(grid_n=51, image_height=1080, image_width=1080, input_size=256, encoder_depth=34,
                    encoder_width=64, latent=128, edge_latent=128, message_steps=15, mlp_layers=2),
     # smoke tests and CI: seconds per epoch on a CPU
     "tiny": dict(input_size=32, encoder_width=8, latent=32, edge_latent=16, message_steps=3,

@@ -1,0 +1,271 @@
+"""`ClothEnv`: the base of the cloth tasks (simulator, camera, estimator adapter, observations, rendering).
+
+A task subclasses `ClothEnv`, defines its action space and `step`, and overrides `gripper_state` and
+`reset_task`. The base class owns:
+
+- the physics (`cloth_env.sim.ClothSim`, ``self.sim``) and the start states (`start_states`);
+- the top-down `cloth_env.camera.DepthCamera` that renders the depth image observations (created on first
+  use, so ``mesh_true`` environments never open a GL context unless they render);
+- the `EstimatorAdapter` for ``mesh_estimated`` (checked at construction, weights loaded on first use);
+- the observation vector (see `ObservationLayout`) and ``render()`` (``rgb_array`` / ``depth_array``).
+
+Observations are one flat float32 ``Box`` (not a ``Dict``): every SB3 algorithm takes it with ``MlpPolicy``
+as it is, ``VecNormalize`` and frame stacking work on it, and SB3's checker accepts it without warnings
+(it warns on a ``(V, 3)`` or a float image entry of a ``Dict``). The index table is in each task's
+docstring; `ObservationLayout.split` turns a vector (or a batch of them) back into named ``(V, 3)`` /
+``(H, W)`` arrays.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections import defaultdict
+from contextlib import contextmanager
+from dataclasses import dataclass, replace
+from typing import Any, Iterator
+
+import gymnasium as gym
+import numpy as np
+
+from cloth_env.camera import DepthCamera
+from cloth_env.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.envs.estimator_adapter import EstimatorAdapter
+from cloth_env.envs.start_states import StartStates
+from cloth_env.generator import GeneratorConfig
+from cloth_env.sim import ClothSim
+
+OBS_MODES = ("mesh_estimated", "mesh_true", "depth")
+RENDER_MODES = ("rgb_array", "depth_array")
+POSITION_LOW = np.array([-1.0, -1.0, -0.1], dtype=np.float32)
+"""Lower bound (m) of every position in an observation (vertices and gripper); values are clipped to it."""
+POSITION_HIGH = np.array([1.0, 1.0, 1.0], dtype=np.float32)
+"""Upper bound (m) of every position in an observation."""
+GRIPPER_DIM = 4
+"""Gripper state entries: x, y, z (m) and holding (1.0 when the gripper holds cloth, else 0.0)."""
+RESET_OPTIONS = ("start_index", "start_state", "yaw")
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Where each quantity sits in the flat observation vector.
+
+    ``mesh_*`` modes: ``obs[3 * i : 3 * i + 3]`` is vertex ``i``'s xyz (m), row-major grid order, for
+    ``i < V``; then the gripper state. ``depth`` mode: ``obs[:H * W]`` is the scaled depth image row by row
+    (``height = clip((camera_z - depth) / camera_z, 0, 1)``: the seen surface's height above the table
+    as a share of the camera height, 0 for the table), then the gripper state.
+    """
+
+    obs_mode: str
+    num_vertices: int
+    image_size: tuple[int, int]
+
+    @property
+    def main_size(self) -> int:
+        """Entries before the gripper state."""
+        h, w = self.image_size
+        return h * w if self.obs_mode == "depth" else 3 * self.num_vertices
+
+    @property
+    def size(self) -> int:
+        return self.main_size + GRIPPER_DIM
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` float32 vectors of the observation space."""
+        if self.obs_mode == "depth":
+            low, high = np.zeros(self.main_size, np.float32), np.ones(self.main_size, np.float32)
+        else:
+            low, high = np.tile(POSITION_LOW, self.num_vertices), np.tile(POSITION_HIGH, self.num_vertices)
+        g_low = np.concatenate([POSITION_LOW, [0.0]]).astype(np.float32)
+        g_high = np.concatenate([POSITION_HIGH, [1.0]]).astype(np.float32)
+        return np.concatenate([low, g_low]), np.concatenate([high, g_high])
+
+    def split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
+        """Named views of ``obs`` ``(..., size)``: ``mesh (..., V, 3)`` or ``depth (..., H, W)``, ``gripper (..., 4)``."""
+        obs = np.asarray(obs)
+        if obs.shape[-1] != self.size:
+            raise ValueError(f"observation has {obs.shape[-1]} entries; the {self.obs_mode} layout has {self.size}")
+        lead, main = obs.shape[:-1], obs[..., :self.main_size]
+        out = {"gripper": obs[..., self.main_size:]}
+        if self.obs_mode == "depth":
+            out["depth"] = main.reshape(*lead, *self.image_size)
+        else:
+            out["mesh"] = main.reshape(*lead, self.num_vertices, 3)
+        return out
+
+
+def move_smooth(sim: ClothSim, gripper: int, target: np.ndarray, max_speed: float) -> float:
+    """Move ``gripper`` to ``target`` (m) on a minimum-jerk profile peaking at ``max_speed`` (m/s).
+
+    Starting and stopping smoothly makes the hanging cloth swing far less than `ClothSim.move`'s constant
+    speed. Returns the simulated time (s).
+    """
+    start = sim.gripper_positions()[gripper].astype(np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    length = float(np.linalg.norm(target - start))
+    steps = max(1, int(np.ceil(1.875 * length / max_speed / sim.cloth.timestep)))
+    for k in range(1, steps + 1):
+        s = k / steps
+        sim.move({gripper: start + (target - start) * (10 * s**3 - 15 * s**4 + 6 * s**5)}, speed=1e9)
+    return steps * sim.cloth.timestep
+
+
+class ClothEnv(gym.Env):
+    """Base class of the cloth tasks; see the module docstring. Its arguments are documented in the
+    task classes' Arguments tables (e.g. `cloth_env.envs.cloth_lift.ClothLiftEnv`)."""
+
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}
+
+    def __init__(self, obs_mode: str = "mesh_estimated", render_mode: str | None = None,
+                 checkpoint: str | os.PathLike | None = None, scene: SceneConfig | dict | None = None,
+                 start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
+                 start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
+                 render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1):
+        if obs_mode not in OBS_MODES:
+            raise ValueError(f"unknown obs_mode {obs_mode!r}; valid modes are {OBS_MODES}")
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise ValueError(f"unknown render_mode {render_mode!r}; valid modes are {RENDER_MODES} or None")
+        self.obs_mode, self.render_mode = obs_mode, render_mode
+        if isinstance(scene, dict):
+            scene = scene_from_dict(scene)
+        if isinstance(start_generator, dict):
+            start_generator = GeneratorConfig(**_tuples({k: v for k, v in start_generator.items() if k != "scene"}))
+        self.scene = scene or SceneConfig()
+        cloth, cam = self.scene.cloth, self.scene.camera
+        self.sim = ClothSim(self.scene)
+        self.layout = ObservationLayout(obs_mode, cloth.num_vertices, (cam.height, cam.width))
+        low, high = self.layout.bounds()
+        self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.estimator = (EstimatorAdapter(checkpoint, cloth.grid_n, (cam.height, cam.width), cloth.side,
+                                           torch_threads) if obs_mode == "mesh_estimated" else None)
+        generator = replace(start_generator or GeneratorConfig(), scene=self.scene)
+        self.start_states = StartStates(start_states, generator, start_pool_size, start_pool_seed, cloth.num_vertices)
+        self.start_yaw = bool(start_yaw)
+        self.start_index = -1
+        """Pool index of the current episode's start state (-1: not from a pool)."""
+        self._render_size = (int(render_height), int(render_width))
+        self._camera: DepthCamera | None = None
+        self._render_camera: DepthCamera | None = None
+        self.timings: dict[str, float] = defaultdict(float)
+        """Wall seconds spent in ``physics``, ``render`` (observation depth), ``estimate`` and ``start_state``."""
+
+    # ------------------------------------------------------------------ task hooks
+    def gripper_state(self) -> np.ndarray:
+        """``(4,)``: gripper x, y, z (m) and holding (0/1); tasks override this."""
+        return np.array([0.0, 0.0, self.sim.gripper_positions()[0, 2], 0.0], dtype=np.float32)
+
+    def reset_task(self) -> None:
+        """Called by `reset` after the cloth is placed, before the first observation."""
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Place the cloth at a start state and return the first observation.
+
+        Args:
+            seed: seeds the start-state draw and yaw (equal seeds give equal episodes).
+            options: ``start_index`` (int, a pool state), ``start_state`` (``(V, 3)`` vertices, m) and
+                ``yaw`` (radians about the cloth's centroid; default uniform when ``start_yaw``).
+        """
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; valid options are {RESET_OPTIONS}")
+        with self._timer("start_state"):
+            if options.get("start_state") is not None:
+                vertices, self.start_index = np.asarray(options["start_state"], dtype=np.float32), -1
+            elif options.get("start_index") is not None:
+                self.start_index = int(options["start_index"])
+                vertices = self.start_states.state(self.sim, self.start_index)
+            else:
+                vertices, self.start_index = self.start_states.draw(self.sim, self.np_random)
+            yaw = self.np_random.uniform(0.0, 2 * np.pi) if self.start_yaw else 0.0
+            if options.get("yaw") is not None:
+                yaw = float(options["yaw"])
+            self.sim.set_state(rotate_about_centroid(vertices, yaw))
+        self.reset_task()
+        return self.observe(), {"start_index": self.start_index}
+
+    def observe(self) -> np.ndarray:
+        """The observation of the current state (float32, inside ``observation_space``)."""
+        if self.obs_mode == "mesh_true":
+            main = self.sim.vertices()
+        else:
+            depth = self.depth_image()
+            if self.obs_mode == "depth":
+                camera_z = self.scene.camera.position[2]
+                main = np.clip((camera_z - depth) / camera_z, 0.0, 1.0)
+            else:
+                with self._timer("estimate"):
+                    main = self.estimator.predict(depth)
+        if self.obs_mode != "depth":
+            main = np.clip(main, POSITION_LOW, POSITION_HIGH)
+        gripper = self.gripper_state().astype(np.float32)
+        gripper[:3] = np.clip(gripper[:3], POSITION_LOW, POSITION_HIGH)
+        obs = np.concatenate([main.ravel(), gripper]).astype(np.float32)
+        return np.clip(obs, self.observation_space.low, self.observation_space.high)
+
+    def depth_image(self) -> np.ndarray:
+        """The observation camera's depth image ``(H, W)`` float32 metres (what the estimator sees)."""
+        with self._timer("render"):
+            if self._camera is None:
+                self._camera = DepthCamera(self.sim.model, self.scene.camera)
+            return self._camera.render(self.sim.data)
+
+    def lifted_fraction(self, threshold: float) -> float:
+        """Share of vertices whose centre is more than ``threshold`` (m) above the table."""
+        return float((self.sim.vertices()[:, 2] > threshold).mean())
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: ``(H, W, 3)`` uint8; ``depth_array``: ``(H, W)`` float32 metres; from the top-down
+        camera at ``render_height`` x ``render_width``. None without a render mode."""
+        if self.render_mode is None:
+            return None
+        if self._render_camera is None:
+            h, w = self._render_size
+            self._render_camera = DepthCamera(self.sim.model, replace(self.scene.camera, width=w, height=h))
+        if self.render_mode == "rgb_array":
+            return self._render_camera.render_rgb(self.sim.data)
+        return self._render_camera.render(self.sim.data)
+
+    def close(self) -> None:
+        for name in ("_camera", "_render_camera"):
+            camera = getattr(self, name, None)
+            if camera is not None:
+                camera.close()
+                setattr(self, name, None)
+
+    # ------------------------------------------------------------------ helpers
+    @contextmanager
+    def _timer(self, key: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.timings[key] += time.perf_counter() - start
+
+
+def _tuples(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def scene_from_dict(d: dict[str, Any]) -> SceneConfig:
+    """A `SceneConfig` from its ``dataclasses.asdict`` / JSON form (``{"cloth": {...}, "camera": {...}}``)."""
+    unknown = sorted(set(d) - {"cloth", "camera"})
+    if unknown:
+        raise ValueError(f"scene has unknown keys {unknown}; valid keys are ['camera', 'cloth']")
+    return SceneConfig(cloth=ClothConfig(**_tuples(d.get("cloth", {}))),
+                       camera=CameraConfig(**_tuples(d.get("camera", {}))))
+
+
+def rotate_about_centroid(vertices: np.ndarray, yaw: float) -> np.ndarray:
+    """``(V, 3)`` vertices turned by ``yaw`` (radians) about the vertical axis through their xy centroid."""
+    if yaw == 0.0:
+        return np.asarray(vertices, dtype=np.float32).copy()
+    v = np.asarray(vertices, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    centre = v[:, :2].mean(axis=0)
+    xy = (v[:, :2] - centre) @ np.array([[c, s], [-s, c]]) + centre
+    return np.concatenate([xy, v[:, 2:]], axis=1).astype(np.float32)

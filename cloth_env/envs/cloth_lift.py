@@ -1,0 +1,334 @@
+"""`ClothLiftEnv` (``ClothLift-v0``): lift a crumpled cloth clear of the table under a height cap."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import EzPickle
+
+from cloth_env.config import SceneConfig
+from cloth_env.envs.base import ClothEnv, move_smooth
+from cloth_env.generator import GeneratorConfig
+from cloth_env.sim import SimulationUnstableError
+
+ACTION_MODES = ("pick_lift", "picker")
+
+
+class ClothLiftEnv(ClothEnv, EzPickle):
+    """Lift the whole cloth off the table with one gripper whose height is capped.
+
+    ## Description
+    A square cloth (0.5 m, 21x21 vertices by default) lies crumpled on a table. One gripper may grasp it
+    and lift it, but never above ``height_cap`` (0.40 m by default). A cloth hanging from one point needs
+    a lift higher than its longest hanging length (0.35 m from the centre, 0.71 m from a corner), so under
+    the cap only a grasp near the cloth's centre lifts all of it: the agent has to find the centre of a
+    crumpled cloth, which a full mesh state (``mesh_estimated``, ``mesh_true``) tells it and a depth image
+    hides. The cap was chosen by measurement (`cloth_env.envs.calibrate`): at 0.40 m a single grasp at the
+    true centre vertex lifts the cloth from >= 95 % of start states and one at a corner from none (README).
+
+    ## Action Space
+    ``action_mode="pick_lift"`` (default): ``Box(-1, 1, (2,), float32)``, one grasp attempt per step.
+
+    | Num | Action                              | Min | Max | Unit                                  |
+    |-----|-------------------------------------|-----|-----|---------------------------------------|
+    | 0   | pick point x / ``pick_workspace``   | -1  | 1   | x = action * pick_workspace (m)       |
+    | 1   | pick point y / ``pick_workspace``   | -1  | 1   | y = action * pick_workspace (m)       |
+
+    The gripper grasps the top-most vertex within ``cloth.grasp_radius`` (3 cm) of the pick point, or the
+    horizontally nearest vertex when none is that close (as the generator does), with its 8 grid
+    neighbours; lifts it straight up to ``height_cap`` on a smooth (minimum-jerk) profile peaking at
+    ``lift_speed``; holds it until the swing settles (the lifted fraction unchanged for 0.05 s and no vertex
+    faster than ``hold_speed_tol``, after ``hold_min_time`` and at most ``hold_max_time``) and scores it.
+    After a success the cloth stays lifted (the episode ends). Otherwise the gripper lowers to
+    ``release_height``, releases, and the cloth settles for at most ``settle_max_time``.
+
+    ``action_mode="picker"``: ``Box(-1, 1, (4,), float32)``, a SoftGym-style picker with an action repeat.
+
+    | Num | Action                   | Min | Max | Unit                                                   |
+    |-----|--------------------------|-----|-----|--------------------------------------------------------|
+    | 0-2 | picker dx, dy, dz        | -1  | 1   | displacement = action * picker_step (m) per step       |
+    | 3   | grasp                    | -1  | 1   | > 0: close (grasp / keep holding); <= 0: open          |
+
+    Each step first opens or closes the picker, then moves it in a straight line over ``picker_substeps``
+    physics steps (0.05 s by default: at most 0.4 m/s). Closing grasps the top-most vertex within
+    ``cloth.grasp_radius`` of the picker's xy if that vertex is at most ``grasp_reach`` below the picker
+    (the picker snaps to it); otherwise nothing is held and the next closed step tries again. The picker
+    stays inside ``|x|, |y| <= pick_workspace`` and ``0 <= z <= height_cap``.
+
+    Out-of-range actions are clipped to [-1, 1] component-wise (``info["action_clipped"]`` says so); an
+    action with NaN or infinite entries, or of the wrong shape, raises ``ValueError``.
+
+    ## Observation Space
+    One flat ``Box`` of float32 (`cloth_env.envs.base.ObservationLayout`); V = ``grid_n ** 2`` (441),
+    H x W the camera image (128 x 128). Positions are world-frame metres (table top z = 0, cloth centred
+    at the origin when flat), clipped to [-1, 1] x [-1, 1] x [-0.1, 1], which the cloth never leaves.
+
+    | Index             | Observation (``mesh_estimated`` / ``mesh_true``)                 | Min  | Max | Unit |
+    |-------------------|------------------------------------------------------------------|------|-----|------|
+    | 3i, 3i+1, 3i+2    | x, y, z of vertex i (i < V, row-major, i = row * n + col)         | -1/-0.1 | 1 | m  |
+    | 3V, 3V+1, 3V+2    | gripper x, y, z                                                  | -1/-0.1 | 1 | m  |
+    | 3V + 3            | holding: 1 while the gripper holds cloth, else 0                 | 0    | 1   | -    |
+
+    ``mesh_estimated`` holds the estimator's prediction from the rendered depth image (checkpoint
+    ``checkpoint``); ``mesh_true`` the simulator's vertices (privileged). Vertex ``(n // 2) * n + n // 2``
+    (220) is the cloth's centre, whatever the cloth's symmetry.
+
+    | Index             | Observation (``depth``)                                          | Min  | Max | Unit |
+    |-------------------|------------------------------------------------------------------|------|-----|------|
+    | r * W + c         | height of the surface seen by pixel (r, c) / camera height:      | 0    | 1   | -    |
+    |                   | ``clip((camera_z - depth) / camera_z, 0, 1)``, 0 for the table   |      |     |      |
+    | H*W .. H*W + 3    | gripper x, y, z, holding (as above)                              |      |     |      |
+
+    In ``pick_lift`` mode the gripper is open at its home ``(0, 0, height_cap)`` between attempts, and
+    after a success it reports where it holds the cloth. In ``picker`` mode it is the picker.
+
+    ## Rewards
+    ``reward = reward_lifted + reward_success`` with ``reward_lifted = lifted_fraction`` (the share of
+    vertices more than ``lift_threshold`` = 1 cm above the table, measured at the end of the hold in
+    ``pick_lift`` mode and after the step in ``picker`` mode) and ``reward_success = success_bonus`` (0 by
+    default) on success. ``info`` holds ``lifted_fraction``, ``is_success`` (``lifted_fraction >=
+    success_threshold`` = 0.99), ``reward_lifted``, ``reward_success``, ``sim_unstable``, ``attempt``
+    (grasps so far), ``grasped_vertex`` (-1 for none) and ``action_clipped``.
+
+    ## Starting State
+    A crumpled cloth at rest: a settled state of 1 to 4 random pick-lift-drag-release actions of
+    `cloth_env.generator` (see `cloth_env.envs.start_states` for the sources and the on-disk cache), turned
+    by a yaw uniform in [0, 2 pi) about its centroid (``start_yaw``), both drawn from ``reset(seed=...)``.
+    ``reset(options=...)`` takes ``start_index``, ``start_state`` (``(V, 3)`` m) and ``yaw``.
+
+    ## Episode End
+    - Terminated: ``is_success`` (the whole cloth is lifted).
+    - Truncated: after ``max_attempts`` (3) failed attempts in ``pick_lift`` mode; by the
+      ``max_episode_steps`` of the registration (200: the ``picker`` horizon, which ``pick_lift`` never
+      reaches); or when the simulation becomes numerically unstable (``info["sim_unstable"] = True``,
+      reward 0, the previous observation is returned; call ``reset()``, which works as usual).
+
+    ## Arguments
+    ``gymnasium.make("ClothLift-v0", **kwargs)`` (after ``import cloth_env``, or with the id
+    ``"cloth_env:ClothLift-v0"``) passes these keywords on:
+
+    | Parameter           | Type            | Default           | Description                                        |
+    |---------------------|-----------------|-------------------|----------------------------------------------------|
+    | ``obs_mode``        | str             | "mesh_estimated"  | "mesh_estimated", "mesh_true" or "depth"           |
+    | ``action_mode``     | str             | "pick_lift"       | "pick_lift" or "picker"                            |
+    | ``render_mode``     | str or None     | None              | "rgb_array" or "depth_array"                       |
+    | ``checkpoint``      | path or None    | None              | estimator checkpoint; None: ``assets/`` default   |
+    | ``height_cap``      | float           | 0.40              | highest gripper position (m)                       |
+    | ``max_attempts``    | int             | 3                 | ``pick_lift`` attempts per episode                 |
+    | ``pick_workspace``  | float           | 0.35              | half side of the pick / picker area (m)            |
+    | ``lift_speed``      | float           | 2.0               | peak gripper speed when lifting / lowering (m/s)   |
+    | ``hold_min_time``   | float           | 0.1               | shortest hold before scoring (s)                   |
+    | ``hold_max_time``   | float           | 0.3               | longest hold before scoring (s)                    |
+    | ``hold_speed_tol``  | float           | 0.5               | swing settled below this vertex speed (m/s)        |
+    | ``release_height``  | float           | 0.25              | gripper height at release after a failure (m)      |
+    | ``settle_max_time`` | float           | 0.3               | longest settling after a release (s)               |
+    | ``settle_speed_tol``| float           | 0.1               | settled below this mean vertex speed (m/s)         |
+    | ``lift_threshold``  | float           | 0.01              | a vertex is lifted above this height (m)           |
+    | ``success_threshold``| float          | 0.99              | lifted fraction of a success                       |
+    | ``success_bonus``   | float           | 0.0               | reward added on success                            |
+    | ``picker_step``     | float           | 0.02              | picker displacement per unit action (m)            |
+    | ``picker_substeps`` | int             | 10                | physics steps per ``picker`` step (action repeat)  |
+    | ``grasp_reach``     | float           | 0.02              | picker grasps cloth at most this far below (m)     |
+    | ``scene``           | SceneConfig     | None (defaults)   | cloth, physics and camera (or its asdict form)     |
+    | ``start_states``    | str or path     | "cache"           | "cache", "generate", a dataset dir or .npy/.npz    |
+    | ``start_pool_size`` | int             | 200               | states in the "cache" pool                         |
+    | ``start_pool_seed`` | int             | 0                 | seed of the "cache" pool                           |
+    | ``start_yaw``       | bool            | True              | random yaw of the start state                      |
+    | ``start_generator`` | GeneratorConfig | None (defaults)   | generator of the start states (its scene ignored)  |
+    | ``render_width``    | int             | 256               | ``render()`` image width (pixels)                  |
+    | ``render_height``   | int             | 256               | ``render()`` image height (pixels)                 |
+    | ``torch_threads``   | int or None     | 1                 | torch threads of the estimator (process-wide)      |
+
+    ## Version History
+    - v0: initial version.
+    """
+
+    def __init__(self, obs_mode: str = "mesh_estimated", action_mode: str = "pick_lift",
+                 render_mode: str | None = None, checkpoint: str | os.PathLike | None = None,
+                 height_cap: float = 0.40, max_attempts: int = 3, pick_workspace: float = 0.35,
+                 lift_speed: float = 2.0, hold_min_time: float = 0.1, hold_max_time: float = 0.3,
+                 hold_speed_tol: float = 0.5, release_height: float = 0.25, settle_max_time: float = 0.3,
+                 settle_speed_tol: float = 0.1, lift_threshold: float = 0.01, success_threshold: float = 0.99,
+                 success_bonus: float = 0.0, picker_step: float = 0.02, picker_substeps: int = 10,
+                 grasp_reach: float = 0.02, scene: SceneConfig | dict | None = None,
+                 start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
+                 start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
+                 render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1):
+        EzPickle.__init__(self, obs_mode=obs_mode, action_mode=action_mode, render_mode=render_mode,
+                          checkpoint=checkpoint, height_cap=height_cap, max_attempts=max_attempts,
+                          pick_workspace=pick_workspace, lift_speed=lift_speed, hold_min_time=hold_min_time,
+                          hold_max_time=hold_max_time, hold_speed_tol=hold_speed_tol, release_height=release_height,
+                          settle_max_time=settle_max_time, settle_speed_tol=settle_speed_tol,
+                          lift_threshold=lift_threshold, success_threshold=success_threshold,
+                          success_bonus=success_bonus, picker_step=picker_step, picker_substeps=picker_substeps,
+                          grasp_reach=grasp_reach, scene=scene, start_states=start_states,
+                          start_pool_size=start_pool_size, start_pool_seed=start_pool_seed, start_yaw=start_yaw,
+                          start_generator=start_generator, render_width=render_width,
+                          render_height=render_height, torch_threads=torch_threads)
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"unknown action_mode {action_mode!r}; valid modes are {ACTION_MODES}")
+        positive = dict(height_cap=height_cap, max_attempts=max_attempts, pick_workspace=pick_workspace,
+                        lift_speed=lift_speed, hold_max_time=hold_max_time, hold_speed_tol=hold_speed_tol,
+                        settle_speed_tol=settle_speed_tol, picker_step=picker_step, picker_substeps=picker_substeps)
+        for name, value in positive.items():
+            if not value > 0:
+                raise ValueError(f"{name} must be positive, got {value!r}")
+        if not 0 <= hold_min_time <= hold_max_time or settle_max_time < 0 or grasp_reach < 0:
+            raise ValueError("need 0 <= hold_min_time <= hold_max_time, settle_max_time >= 0 and grasp_reach >= 0")
+        if not 0 < lift_threshold < height_cap or not 0 < success_threshold <= 1:
+            raise ValueError(f"need 0 < lift_threshold < height_cap and success_threshold in (0, 1], got "
+                             f"lift_threshold={lift_threshold}, height_cap={height_cap}, "
+                             f"success_threshold={success_threshold}")
+        super().__init__(obs_mode=obs_mode, render_mode=render_mode, checkpoint=checkpoint, scene=scene,
+                         start_states=start_states, start_pool_size=start_pool_size,
+                         start_pool_seed=start_pool_seed, start_yaw=start_yaw, start_generator=start_generator,
+                         render_width=render_width, render_height=render_height, torch_threads=torch_threads)
+        self.action_mode = action_mode
+        self.height_cap, self.max_attempts, self.pick_workspace = float(height_cap), int(max_attempts), float(pick_workspace)
+        self.lift_speed, self.release_height = float(lift_speed), float(release_height)
+        self.hold_min_time, self.hold_max_time, self.hold_speed_tol = float(hold_min_time), float(hold_max_time), float(hold_speed_tol)
+        self.settle_max_time, self.settle_speed_tol = float(settle_max_time), float(settle_speed_tol)
+        self.lift_threshold, self.success_threshold = float(lift_threshold), float(success_threshold)
+        self.success_bonus = float(success_bonus)
+        self.picker_step, self.picker_substeps, self.grasp_reach = float(picker_step), int(picker_substeps), float(grasp_reach)
+        dim = 2 if action_mode == "pick_lift" else 4
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
+        dt = self.sim.cloth.timestep
+        # one frame per attempt (shown for 0.5 s) / per picker step (real time)
+        self.metadata = {**self.metadata, "render_fps": 2 if action_mode == "pick_lift" else 1.0 / (picker_substeps * dt)}
+        self.home = np.array([0.0, 0.0, self.height_cap])
+        self._picker = self.home.copy()
+        self._attempts, self._needs_reset, self._last_obs = 0, True, None
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset_task(self) -> None:
+        self._picker = self.home.copy()
+        self._attempts, self._needs_reset = 0, False
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = super().reset(seed=seed, options=options)
+        self._last_obs = obs
+        info["lifted_fraction"] = self.lifted_fraction(self.lift_threshold)
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step(): the episode has not started or has ended (an unstable "
+                               "simulation must be reset)")
+        action, clipped = self._check_action(action)
+        vertex = -1
+        try:
+            with self._timer("physics"):
+                if self.action_mode == "pick_lift":
+                    vertex, lifted = self._pick_lift(action)
+                else:
+                    vertex, lifted = self._picker_move(action)
+        except SimulationUnstableError:
+            self._needs_reset = True
+            info = self._info(0.0, False, vertex, clipped, unstable=True)
+            return self._last_obs.copy(), 0.0, False, True, info
+        success = lifted >= self.success_threshold
+        info = self._info(lifted, success, vertex, clipped)
+        reward = info["reward_lifted"] + info["reward_success"]
+        truncated = self.action_mode == "pick_lift" and not success and self._attempts >= self.max_attempts
+        self._needs_reset = success or truncated
+        obs = self.observe()
+        self._last_obs = obs
+        return obs, float(reward), bool(success), bool(truncated), info
+
+    def gripper_state(self) -> np.ndarray:
+        holding = len(self.sim.grasped[0]) > 0
+        if self.action_mode == "picker":
+            position = self._picker
+        else:
+            position = self.sim.gripper_positions()[0] if holding else self.home
+        return np.array([*position, float(holding)], dtype=np.float32)
+
+    # ------------------------------------------------------------------ pick_lift
+    def lift_vertex(self, vertex: int) -> float:
+        """Grasp ``vertex``, lift it to ``height_cap``, hold until the swing settles; return the lifted fraction.
+
+        The physics of one ``pick_lift`` attempt up to its score (it does not release; `step` does, after a
+        failure). Public for calibration (`cloth_env.envs.calibrate`) and tests.
+        """
+        self._attempts += 1
+        self.sim.grasp_vertex(0, vertex)
+        x, y, _ = self.sim.vertices()[vertex]
+        move_smooth(self.sim, 0, np.array([x, y, self.height_cap]), self.lift_speed)
+        chunk = max(1, int(round(0.05 / self.sim.cloth.timestep)))
+        elapsed, previous, before = 0.0, -1.0, self.sim.vertices()
+        while elapsed < self.hold_max_time - 1e-9:
+            self.sim.step(chunk)
+            elapsed += chunk * self.sim.cloth.timestep
+            now = self.sim.vertices()
+            lifted = float((now[:, 2] > self.lift_threshold).mean())
+            speed = float(np.abs(now - before).max()) / (chunk * self.sim.cloth.timestep)
+            if elapsed >= self.hold_min_time - 1e-9 and lifted == previous and speed < self.hold_speed_tol:
+                break
+            previous, before = lifted, now
+        return self.lifted_fraction(self.lift_threshold)
+
+    def _pick_lift(self, action: np.ndarray) -> tuple[int, float]:
+        vertex = self.sim.vertex_at(action * self.pick_workspace)
+        lifted = self.lift_vertex(vertex)
+        if lifted < self.success_threshold:
+            position = self.sim.gripper_positions()[0]
+            if self.release_height < position[2]:
+                move_smooth(self.sim, 0, np.array([position[0], position[1], self.release_height]), self.lift_speed)
+            self.sim.release(0)
+            if self.settle_max_time > 0:
+                self.sim.settle(self.settle_max_time, self.settle_speed_tol)
+        return vertex, lifted
+
+    # ------------------------------------------------------------------ picker
+    def _picker_move(self, action: np.ndarray) -> tuple[int, float]:
+        sim, vertex = self.sim, -1
+        holding = len(sim.grasped[0]) > 0
+        if action[3] <= 0 and holding:
+            sim.release(0)
+        elif action[3] > 0 and not holding:
+            candidate = sim.vertex_at(self._picker[:2])
+            v = sim.vertices()[candidate]
+            near = np.linalg.norm(v[:2] - self._picker[:2]) <= sim.cloth.grasp_radius + 1e-9
+            if near and self._picker[2] - v[2] <= self.grasp_reach:
+                self._attempts += 1
+                vertex = sim.grasp_vertex(0, candidate)
+                self._picker = v.astype(np.float64)
+        lo = np.array([-self.pick_workspace, -self.pick_workspace, 0.0])
+        hi = np.array([self.pick_workspace, self.pick_workspace, self.height_cap])
+        start = self._picker.copy()
+        target = np.clip(start + action[:3] * self.picker_step, lo, hi)
+        if len(sim.grasped[0]) > 0:
+            for k in range(1, self.picker_substeps + 1):
+                sim.move({0: start + (target - start) * (k / self.picker_substeps)}, speed=1e9)
+        else:
+            sim.step(self.picker_substeps)
+        self._picker = target
+        return vertex, self.lifted_fraction(self.lift_threshold)
+
+    # ------------------------------------------------------------------ helpers
+    def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
+        shape = self.action_space.shape
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"action must be a float array of shape {shape} in [-1, 1] ({self.action_mode} mode), "
+                             f"got {action!r}") from err
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape} ({self.action_mode} mode: "
+                             f"{'pick x, y' if self.action_mode == 'pick_lift' else 'dx, dy, dz, grasp'}, each in "
+                             f"[-1, 1]), got shape {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {a.tolist()}: expected {shape} floats in [-1, 1]")
+        clipped = np.clip(a, -1.0, 1.0)
+        return clipped, bool((clipped != a).any())
+
+    def _info(self, lifted: float, success: bool, vertex: int, clipped: bool, unstable: bool = False
+              ) -> dict[str, Any]:
+        return {"lifted_fraction": float(lifted), "is_success": bool(success), "reward_lifted": float(lifted),
+                "reward_success": self.success_bonus if success else 0.0, "sim_unstable": unstable,
+                "attempt": self._attempts, "grasped_vertex": int(vertex), "action_clipped": clipped}

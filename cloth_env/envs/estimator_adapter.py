@@ -1,0 +1,76 @@
+"""`EstimatorAdapter`: the environments' view of a `ClothStateEstimator` checkpoint.
+
+The checkpoint's config is read and checked against the environment when the adapter is built (so a
+mismatched checkpoint fails at ``gymnasium.make``), and its weights are loaded on the first prediction
+(so environments in other observation modes, and processes that never predict, never load torch weights).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+class EstimatorAdapter:
+    """Depth image -> estimated cloth vertices for one environment.
+
+    Args:
+        checkpoint: ``<stem>.safetensors`` / ``.json`` / ``<stem>`` of an estimator checkpoint; None for the
+            GAT checkpoint shipped in ``assets/`` (`ClothStateEstimator.default`).
+        grid_n: the environment's vertices per cloth side.
+        image_size: the environment's depth image ``(H, W)``.
+        cloth_side: the environment's cloth side (m).
+        torch_threads: torch intra-op threads, set when the weights load (process-wide); None keeps
+            torch's setting. One thread per environment process is fastest on a shared CPU.
+
+    Raises:
+        FileNotFoundError: the default checkpoint is not shipped yet.
+        estimator.checkpoint.CheckpointError: the checkpoint does not fit the environment (says how).
+    """
+
+    def __init__(self, checkpoint: str | os.PathLike | None, grid_n: int, image_size: tuple[int, int],
+                 cloth_side: float, torch_threads: int | None = 1):
+        from estimator.checkpoint import check_compatible, checkpoint_paths, read_checkpoint_config
+        from estimator.inference import DEFAULT_CHECKPOINT
+
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
+        weights, meta = checkpoint_paths(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
+        if checkpoint is None and not (weights.is_file() and meta.is_file()):
+            raise FileNotFoundError(
+                f"obs_mode='mesh_estimated' needs an estimator checkpoint, and the shipped one ({weights} + "
+                f"{meta.name}) is missing: pass checkpoint='PATH.safetensors' (from `clothlift train`), or use "
+                "obs_mode='mesh_true' or 'depth'")
+        config, _ = read_checkpoint_config(weights)
+        check_compatible(config, grid_n=grid_n, image_size=image_size, cloth_side=cloth_side,
+                         source=f"estimator checkpoint {meta}", target="the environment")
+        self.weights = weights
+        self.grid_n, self.image_size, self.cloth_side = grid_n, tuple(image_size), cloth_side
+        self.torch_threads = torch_threads
+        self._estimator: Any = None
+
+    @property
+    def estimator(self) -> Any:
+        """The loaded `estimator.inference.ClothStateEstimator` (loads it on first use)."""
+        if self._estimator is None:
+            import torch
+
+            from estimator.inference import ClothStateEstimator
+
+            if self.torch_threads is not None:
+                torch.set_num_threads(self.torch_threads)
+            if self.checkpoint is None:
+                self._estimator = ClothStateEstimator.default()
+            else:
+                self._estimator = ClothStateEstimator.from_checkpoint(self.weights, grid_n=self.grid_n,
+                                                                       image_size=self.image_size)
+        return self._estimator
+
+    def predict(self, depth: np.ndarray) -> np.ndarray:
+        """``(H, W)`` float32 metres -> ``(V, 3)`` float32 metres (world frame, row-major grid order)."""
+        return np.asarray(self.estimator.predict(np.ascontiguousarray(depth, dtype=np.float32))[0])
+
+    def __repr__(self) -> str:
+        return f"EstimatorAdapter({self.weights}, loaded={self._estimator is not None})"

@@ -1,0 +1,215 @@
+"""Start states of the cloth tasks: crumpled cloths from the random pick-lift-drag-release generator.
+
+Every `cloth_env.envs.base.ClothEnv` starts an episode from a settled, crumpled cloth made by
+`cloth_env.generator.random_action` / `apply_action` (1 to 4 actions from the flat cloth, as in the
+dataset). Generating one costs several simulated seconds (about 5 to 10 s of wall time on one core), so
+by default the states come from a *pool* that is generated on first use and cached on disk. The
+``start_states`` argument of the environments chooses the source:
+
+- ``"cache"`` (default): a pool of ``pool_size`` states; state ``i`` is the generator sequence seeded by
+  ``(pool_seed, i)``, generated the first time an episode draws it and stored as
+  ``<cache>/start_states/<key>/state_<i>.npy`` (float32 ``(V, 3)`` metres). ``<cache>`` is
+  ``$CLOTHLIFT_CACHE_DIR``, else ``$XDG_CACHE_HOME/clothlift``, else ``~/.cache/clothlift``; ``<key>`` hashes
+  the cloth and generator configuration and the pool seed, so another configuration never reads these
+  states. A state is the same whether it is read or generated (the environment always places the cloth
+  at the stored float32 positions, at rest), so caching never changes an episode. Files are written
+  atomically, so parallel workers can share one cache. Fill it ahead of time with
+  ``python -m cloth_env.envs.start_states --count 200 --workers 2``; delete the directory to drop it.
+- ``"generate"``: no pool: a new sequence for every reset, seeded from the environment's seeded RNG.
+- a path: a dataset directory written by ``clothlift generate`` or ``clothlift collect`` (its vertices), or
+  a ``.npy`` / ``.npz`` file holding ``(N, V, 3)`` float32 vertices (key ``vertices`` in an ``.npz``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import multiprocessing as mp
+import os
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from cloth_env.config import SceneConfig
+from cloth_env.generator import GeneratorConfig, apply_action, random_action
+from cloth_env.sim import ClothSim, SimulationUnstableError
+
+SOURCES = ("cache", "generate")
+CACHE_VERSION = 1
+GENERATION_TRIES = 5
+"""Sequences tried (with derived seeds) before a start state is given up as unstable."""
+
+
+def cache_root() -> Path:
+    """The clothlift cache directory (see the module docstring)."""
+    if os.environ.get("CLOTHLIFT_CACHE_DIR"):
+        return Path(os.environ["CLOTHLIFT_CACHE_DIR"])
+    if os.environ.get("XDG_CACHE_HOME"):
+        return Path(os.environ["XDG_CACHE_HOME"]) / "clothlift"
+    return Path.home() / ".cache" / "clothlift"
+
+
+def generate_start_state(sim: ClothSim, config: GeneratorConfig, seed: list[int] | int) -> np.ndarray:
+    """Flat cloth, then 1 to 4 random pick-lift-drag-release actions seeded by ``seed``; ``(V, 3)`` float32.
+
+    A sequence that makes the simulation unstable is replaced by the one seeded ``(*seed, try)``.
+    """
+    base = list(np.atleast_1d(seed).astype(np.int64).tolist())
+    for attempt in range(GENERATION_TRIES):
+        rng = np.random.default_rng(base + [attempt])
+        sim.reset()
+        try:
+            for _ in range(int(rng.integers(config.min_actions, config.max_actions + 1))):
+                apply_action(sim, random_action(sim, config, rng), config)
+        except SimulationUnstableError:
+            continue
+        return sim.vertices()
+    raise SimulationUnstableError(f"start state {base} made the simulation unstable {GENERATION_TRIES} times")
+
+
+def load_vertices(path: str | os.PathLike, num_vertices: int) -> np.ndarray:
+    """``(N, V, 3)`` float32 vertices from a dataset directory or a ``.npy`` / ``.npz`` file, checked."""
+    path = Path(path)
+    if path.is_dir():
+        from estimator.dataset import read_manifest, read_shard
+
+        manifest = read_manifest(path)
+        vertices = np.concatenate([read_shard(path / s["file"], s["sha256"])["vertices"]
+                                   for s in manifest["shards"]])
+    elif path.suffix == ".npy" and path.is_file():
+        vertices = np.load(path, allow_pickle=False)
+    elif path.suffix == ".npz" and path.is_file():
+        with np.load(path, allow_pickle=False) as z:
+            vertices = z["vertices"] if "vertices" in z else z[z.files[0]]
+    else:
+        raise FileNotFoundError(f"start_states {str(path)!r} is neither {' nor '.join(map(repr, SOURCES))} nor a "
+                                "dataset directory or .npy/.npz file of (N, V, 3) vertices")
+    vertices = np.asarray(vertices, dtype=np.float32)
+    if vertices.ndim != 3 or vertices.shape[1:] != (num_vertices, 3) or len(vertices) == 0:
+        raise ValueError(f"start states in {path} have shape {vertices.shape}; this environment's cloth needs "
+                         f"(N, {num_vertices}, 3): generate them with the same grid size")
+    if not np.isfinite(vertices).all():
+        raise ValueError(f"start states in {path} hold NaN or infinite vertices")
+    return vertices
+
+
+class StartStates:
+    """Where an environment's start states come from (see the module docstring).
+
+    Args:
+        source: ``"cache"``, ``"generate"`` or a path.
+        generator: the generator configuration; its scene must be the environment's.
+        pool_size: states in the ``"cache"`` pool.
+        pool_seed: seed of the ``"cache"`` pool.
+        num_vertices: the cloth's ``V`` (checks a path source).
+    """
+
+    def __init__(self, source: str | os.PathLike, generator: GeneratorConfig, pool_size: int = 200,
+                 pool_seed: int = 0, num_vertices: int | None = None):
+        self.source, self.generator, self.pool_seed = source, generator, int(pool_seed)
+        self._vertices: np.ndarray | None = None
+        if source == "cache":
+            if pool_size < 1:
+                raise ValueError(f"start_pool_size must be at least 1, got {pool_size}")
+            self.pool_size: int | None = int(pool_size)
+        elif source == "generate":
+            self.pool_size = None
+        else:
+            self._vertices = load_vertices(source, num_vertices or generator.scene.cloth.num_vertices)
+            self.pool_size = len(self._vertices)
+
+    @property
+    def directory(self) -> Path:
+        """The cache directory of this pool (``"cache"`` source)."""
+        cloth = asdict(self.generator.scene.cloth)
+        gen = {k: v for k, v in asdict(self.generator).items() if k not in ("scene", "shard_size", "split_fractions")}
+        key_doc = {"version": CACHE_VERSION, "cloth": cloth, "generator": gen, "pool_seed": self.pool_seed}
+        key = hashlib.blake2b(json.dumps(key_doc, sort_keys=True).encode(), digest_size=8).hexdigest()
+        return cache_root() / "start_states" / key
+
+    def state(self, sim: ClothSim, index: int) -> np.ndarray:
+        """Pool state ``index``: ``(V, 3)`` float32 metres (generated and cached on first use)."""
+        if self.pool_size is None:
+            raise ValueError("start_states='generate' has no pool to index; use a 'cache' or path source")
+        if not 0 <= index < self.pool_size:
+            raise ValueError(f"start index must be in [0, {self.pool_size}), got {index}")
+        if self._vertices is not None:
+            return self._vertices[index].copy()
+        path = self.directory / f"state_{index:05d}.npy"
+        if path.is_file():
+            try:
+                state = np.load(path, allow_pickle=False)
+                if state.shape == (sim.num_vertices, 3) and np.isfinite(state).all():
+                    return state.astype(np.float32)
+            except (OSError, ValueError):
+                pass  # a damaged file: generate it again
+        state = generate_start_state(sim, self.generator, [self.pool_seed, index])
+        self._write(path, state)
+        return state
+
+    def draw(self, sim: ClothSim, rng: np.random.Generator) -> tuple[np.ndarray, int]:
+        """A start state drawn with ``rng``: ``((V, 3) float32, pool index or -1 for 'generate')``."""
+        if self.pool_size is None:
+            return generate_start_state(sim, self.generator, [int(s) for s in rng.integers(2**62, size=2)]), -1
+        index = int(rng.integers(self.pool_size))
+        return self.state(sim, index), index
+
+    def _write(self, path: Path, state: np.ndarray) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = path.parent / "config.json"
+        if not meta.exists():
+            doc = {"pool_seed": self.pool_seed, "generator": asdict(self.generator)}
+            tmp = meta.with_name(f"{meta.name}.{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(doc, indent=1))
+            os.replace(tmp, meta)
+        tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
+        np.save(tmp, state.astype(np.float32))
+        os.replace(tmp, path)
+
+
+def _fill(job: tuple[GeneratorConfig, int, int, int]) -> int:
+    generator, pool_size, pool_seed, index = job
+    pool = StartStates("cache", generator, pool_size, pool_seed)
+    pool.state(ClothSim(generator.scene), index)
+    return index
+
+
+def fill_cache(count: int, pool_seed: int = 0, scene: SceneConfig | None = None,
+               generator: GeneratorConfig | None = None, workers: int = 1) -> Path:
+    """Generate the first ``count`` states of a ``"cache"`` pool ahead of time; return its directory.
+
+    ``count`` should be the environments' ``start_pool_size`` (default 200) for a full pool.
+    """
+    generator = generator or GeneratorConfig()
+    generator = replace(generator, scene=scene) if scene is not None else generator
+    pool = StartStates("cache", generator, count, pool_seed)
+    jobs = [(generator, count, pool_seed, i) for i in range(count)
+            if not (pool.directory / f"state_{i:05d}.npy").is_file()]
+    if workers > 1 and len(jobs) > 1:
+        with mp.get_context("spawn").Pool(workers) as p:
+            for _ in p.imap_unordered(_fill, jobs):
+                pass
+    else:
+        for job in jobs:
+            _fill(job)
+    return pool.directory
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="pre-generate the start-state cache of the cloth environments")
+    parser.add_argument("--count", type=int, default=200, help="pool states (the envs' start_pool_size)")
+    parser.add_argument("--pool-seed", type=int, default=0, help="the envs' start_pool_seed")
+    parser.add_argument("--grid", type=int, default=21, help="vertices per cloth side")
+    parser.add_argument("--workers", type=int, default=1, help="parallel processes")
+    args = parser.parse_args(argv)
+    from cloth_env.config import ClothConfig
+
+    print(fill_cache(args.count, args.pool_seed, SceneConfig(cloth=ClothConfig(grid_n=args.grid)),
+                     workers=args.workers))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

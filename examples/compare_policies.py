@@ -1,0 +1,91 @@
+"""Compare policies on ``ClothLift-v0`` over the same seeded episodes; write a markdown and a JSON table.
+
+Rows (same seeds, so the same start states, for every row):
+
+| policy                     | observation       | what it does                                           |
+|----------------------------|-------------------|--------------------------------------------------------|
+| random                     | (ignored)         | uniform pick points                                    |
+| scripted, estimated centre | mesh_estimated    | picks at the estimated centre vertex                   |
+| SB3 on mesh_estimated      | mesh_estimated    | ``examples/train_sb3.py --obs-mode mesh_estimated``     |
+| SB3 on mesh_true           | mesh_true         | ``examples/train_sb3.py --obs-mode mesh_true``          |
+| scripted, true centre      | (privileged)      | picks at the true centre vertex: the upper bound       |
+
+Usage::
+
+    python examples/compare_policies.py --episodes 100 --sb3-estimated runs/sac_mesh_estimated/model.zip \
+        --sb3-true runs/sac_mesh_true/model.zip --out runs/compare
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+
+def compare(episodes: int = 100, seed: int = 10_000, sb3_estimated: str | None = None, sb3_true: str | None = None,
+            env_kwargs: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """One row per policy: success rate, mean return, mean attempts, mean final lifted fraction."""
+    import gymnasium as gym
+    import torch
+
+    import cloth_env  # noqa: F401
+    from cloth_env.policies import evaluate, make_policy
+
+    torch.set_num_threads(1)
+    env_kwargs = {"start_pool_seed": 1, **(env_kwargs or {})}  # held-out start states, as train_sb3 evaluates
+    rows_spec = [("random", "random", "mesh_true"), ("scripted, estimated centre", "centre_estimated", "mesh_estimated"),
+                 ("SB3 SAC on mesh_estimated", sb3_estimated, "mesh_estimated"),
+                 ("SB3 SAC on mesh_true", sb3_true, "mesh_true"), ("scripted, true centre", "centre_true", "mesh_true")]
+    seeds = range(seed, seed + episodes)
+    rows = []
+    for name, spec, obs_mode in rows_spec:
+        if spec is None:
+            rows.append({"policy": name, "obs_mode": obs_mode, "note": "no model given"})
+            continue
+        env = gym.make("ClothLift-v0", **{**env_kwargs, "obs_mode": obs_mode})
+        started = time.time()
+        result = evaluate(env, make_policy(spec, env, seed=seed), seeds)
+        env.close()
+        rows.append({"policy": name, "obs_mode": obs_mode, "source": spec, "episodes": episodes,
+                     "success_rate": result["success_rate"], "mean_return": result["mean_return"],
+                     "mean_attempts": result["mean_steps"], "mean_final_lifted": result["mean_final_lifted"],
+                     "sim_unstable": sum(result["sim_unstable"]), "seconds": time.time() - started})
+    return rows
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    lines = ["| policy | observation | success rate | mean return | mean attempts | mean final lifted fraction |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        if "success_rate" not in r:
+            lines.append(f"| {r['policy']} | {r['obs_mode']} | ({r['note']}) | | | |")
+        else:
+            lines.append(f"| {r['policy']} | {r['obs_mode']} | {100 * r['success_rate']:.0f} % | {r['mean_return']:.2f} "
+                         f"| {r['mean_attempts']:.2f} | {r['mean_final_lifted']:.3f} |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--episodes", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=10_000, help="first episode seed")
+    parser.add_argument("--sb3-estimated", default=None, help="SB3 model trained on mesh_estimated")
+    parser.add_argument("--sb3-true", default=None, help="SB3 model trained on mesh_true")
+    parser.add_argument("--env-kwargs", type=json.loads, default={}, help="JSON keywords of gymnasium.make")
+    parser.add_argument("--out", default="runs/compare", help="output directory (table.md, table.json)")
+    args = parser.parse_args(argv)
+    rows = compare(args.episodes, args.seed, args.sb3_estimated, args.sb3_true, args.env_kwargs)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    table = markdown(rows)
+    (out / "table.md").write_text(table + "\n")
+    (out / "table.json").write_text(json.dumps(rows, indent=1))
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,169 @@
+"""Train a stable-baselines3 SAC agent on ``ClothLift-v0``, plot its learning curve, evaluate it.
+
+Why SAC and not PPO: a ``pick_lift`` step costs about a second of CPU (the cloth physics), episodes are 1
+to 3 steps, and the action is a continuous 2-D pick point, so the budget is a few thousand environment
+steps. SAC is off-policy: its replay buffer reuses every expensive step in many gradient updates
+(``gradient_steps`` per step), while PPO uses each rollout for a few epochs and then throws it away, and
+typically needs 10 to 100 times more samples on continuous control. The task is close to a contextual
+bandit (the best pick, the cloth's centre, is a function of the current mesh), which SAC's entropy-
+regularised Q-learning with a short horizon (``gamma`` 0.9) fits well.
+
+Usage (the full runs; see README for the budget and figures)::
+
+    python -m cloth_env.envs.start_states --count 200 --workers 2                  # training start states
+    python -m cloth_env.envs.start_states --count 200 --workers 2 --pool-seed 1    # held-out eval states
+    python examples/train_sb3.py --obs-mode mesh_estimated --timesteps 4000 --n-envs 2 --out runs/sac_mesh_estimated
+    python examples/train_sb3.py --obs-mode mesh_true --timesteps 4000 --n-envs 2 --out runs/sac_mesh_true
+
+Writes ``OUT/model.zip``, ``OUT/monitor/*.monitor.csv``, ``OUT/learning_curve.png`` and ``OUT/results.json``
+(the success rate over ``eval_episodes`` seeded episodes on start states the agent never trained on).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run."""
+
+    obs_mode: str = "mesh_estimated"
+    """Observation mode: ``mesh_estimated``, ``mesh_true`` or ``depth``."""
+    timesteps: int = 4000
+    """Environment steps of training (all workers together)."""
+    n_envs: int = 2
+    """Parallel environments (SubprocVecEnv when > 1; one per core)."""
+    seed: int = 0
+    """Seed of the environments and the agent."""
+    out: str = "runs/sac"
+    """Output directory."""
+    eval_episodes: int = 100
+    """Seeded evaluation episodes (seeds ``eval_seed + i``)."""
+    eval_seed: int = 10_000
+    """First evaluation seed."""
+    eval_pool_seed: int = 1
+    """``start_pool_seed`` of the evaluation env: a start-state pool disjoint from training's (seed 0)."""
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    """Further ``gymnasium.make("ClothLift-v0", ...)`` keywords (e.g. ``checkpoint``, ``start_states``)."""
+    learning_starts: int = 200
+    """Random-action steps before learning starts."""
+    batch_size: int = 256
+    """SAC minibatch size."""
+    gradient_steps: int = 4
+    """Gradient updates per environment step (cheap next to a physics step)."""
+    gamma: float = 0.9
+    """Discount: a short horizon for 1 to 3 attempts."""
+    learning_rate: float = 3e-4
+    """Adam learning rate of actor and critics."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden layers of actor and critics."""
+
+
+def read_monitor(monitor_dir: Path) -> list[dict[str, float]]:
+    """Episodes of every ``*.monitor.csv`` in ``monitor_dir`` (SB3's Monitor format), in wall-clock order."""
+    import csv
+
+    episodes = []
+    for path in sorted(Path(monitor_dir).glob("*.monitor.csv")):
+        with open(path) as f:
+            header = json.loads(f.readline()[1:])
+            for row in csv.DictReader(f):
+                episodes.append({"r": float(row["r"]), "l": int(row["l"]), "t": header["t_start"] + float(row["t"]),
+                                 "is_success": float(row.get("is_success") in ("True", "1", "1.0"))})
+    return sorted(episodes, key=lambda e: e["t"])
+
+
+def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50) -> dict[str, list[float]]:
+    """Episode return and success (rolling mean over ``window`` episodes) against timesteps, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    episodes = read_monitor(monitor_dir)
+    steps = np.cumsum([e["l"] for e in episodes])
+    returns = np.array([e["r"] for e in episodes], dtype=float)
+    success = np.array([e["is_success"] for e in episodes], dtype=float)
+    k = max(1, min(window, len(returns)))
+    smooth = lambda x: np.convolve(x, np.ones(k) / k, mode="valid")  # noqa: E731
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    ax[0].plot(steps[k - 1:], smooth(returns))
+    ax[0].set(xlabel="environment steps", ylabel=f"episode return ({k}-episode mean)")
+    ax[1].plot(steps[k - 1:], smooth(success))
+    ax[1].set(xlabel="environment steps", ylabel=f"success rate ({k}-episode mean)", ylim=(-0.02, 1.02))
+    fig.suptitle(f"SAC on ClothLift-v0 ({path.parent.name})")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return {"timesteps": steps.tolist(), "returns": returns.tolist(), "successes": success.tolist()}
+
+
+def train(config: TrainConfig) -> dict[str, Any]:
+    """Train, save, plot and evaluate; returns (and writes) the results dictionary."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    import cloth_env  # noqa: F401
+    from cloth_env.policies import SB3Policy, evaluate
+
+    torch.set_num_threads(1)
+    out = Path(config.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env_kwargs = {**config.env_kwargs, "obs_mode": config.obs_mode}
+    # the module-qualified id makes each spawned worker import cloth_env (which registers the env)
+    venv = make_vec_env("cloth_env:ClothLift-v0", n_envs=config.n_envs, seed=config.seed, env_kwargs=env_kwargs,
+                        monitor_dir=str(out / "monitor"), monitor_kwargs={"info_keywords": ("is_success",)},
+                        vec_env_cls=SubprocVecEnv if config.n_envs > 1 else DummyVecEnv,
+                        vec_env_kwargs={"start_method": "spawn"} if config.n_envs > 1 else None)
+    model = SAC("MlpPolicy", venv, learning_starts=config.learning_starts, batch_size=config.batch_size,
+                gradient_steps=config.gradient_steps, gamma=config.gamma, learning_rate=config.learning_rate,
+                policy_kwargs={"net_arch": list(config.net_arch)}, seed=config.seed, device="cpu", verbose=0)
+    started = time.time()
+    model.learn(total_timesteps=config.timesteps, progress_bar=False)
+    train_seconds = time.time() - started
+    venv.close()
+    model.save(out / "model.zip")
+    curve = plot_learning_curve(out / "monitor", out / "learning_curve.png")
+    env = gym.make("ClothLift-v0", **{**env_kwargs, "start_pool_seed": config.eval_pool_seed})
+    started = time.time()
+    evaluation = evaluate(env, SB3Policy(model), range(config.eval_seed, config.eval_seed + config.eval_episodes))
+    env.close()
+    results = {"config": dataclasses.asdict(config), "train_seconds": train_seconds,
+               "eval_seconds": time.time() - started, "train_episodes": len(curve["returns"]),
+               "success_rate": evaluation["success_rate"], "evaluation": evaluation}
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=str))
+    return results
+
+
+def parse_args(argv: list[str] | None = None) -> TrainConfig:
+    """Parse the command line into a `TrainConfig` (one flag per field)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    defaults = TrainConfig()
+    for f in dataclasses.fields(TrainConfig):
+        flag = "--" + f.name.replace("_", "-")
+        value = getattr(defaults, f.name)
+        if f.name == "env_kwargs":
+            parser.add_argument(flag, type=json.loads, default={}, help="JSON keywords of gymnasium.make")
+        elif f.name == "net_arch":
+            parser.add_argument(flag, type=int, nargs="+", default=list(value))
+        else:
+            parser.add_argument(flag, type=type(value), default=value)
+    args = vars(parser.parse_args(argv))
+    args["net_arch"] = tuple(args["net_arch"])
+    return TrainConfig(**args)
+
+
+if __name__ == "__main__":
+    result = train(parse_args())
+    print(json.dumps({k: result[k] for k in ("success_rate", "train_seconds", "eval_seconds", "train_episodes")}))

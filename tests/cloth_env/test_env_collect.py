@@ -1,0 +1,49 @@
+"""``clothlift collect``: the generate dataset format, resumable by shard, driven through its argparse."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import dataclasses
+
+import numpy as np
+import pytest
+
+from cloth_env.collect import add_collect_subcommand, collect_dataset
+from estimator.dataset import open_dataset, read_shard
+
+
+def _cli(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="clothlift")
+    add_collect_subcommand(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+def test_collect_writes_the_dataset_format_and_resumes_by_shard(small_kwargs, tmp_path, capsys):
+    kwargs = small_kwargs("mesh_true")
+    env_kwargs = {k: kwargs[k] for k in ("scene", "start_states")}
+    env_kwargs["scene"] = dataclasses.asdict(env_kwargs["scene"])
+    out = tmp_path / "collected"
+    argv = ["collect", "--policy", "random", "--out", str(out), "--samples", "7", "--seed", "3", "--shard-size", "4",
+            "--env-kwargs", json.dumps(env_kwargs), "--no-progress"]
+    assert _cli(argv) == 0
+    assert "7 samples in 2 shards" in capsys.readouterr().out
+    data = open_dataset(out)
+    m = data.manifest
+    assert m["source"] == "clothlift collect" and m["grid_n"] == 9 and m["cloth_side"] == 0.5
+    assert m["cloth_radius"] == 0.004 and m["camera"]["width"] == 32 and m["generator"]["policy"] == "random"
+    assert len(data) == 7 and sum(len(v) for v in m["splits"].values()) == 7
+    s = data[0]
+    assert s.depth.shape == (32, 32) and s.vertices.shape == (81, 3) and s.step == 0 and np.isnan(s.action).all()
+    later = [data[i] for i in range(1, 7) if data[i].step > 0]
+    assert later and all(np.isfinite(x.action[0, :3]).all() and np.isnan(x.action[1]).all() for x in later)
+    assert all(abs(x.action[0, 2] - 0.40) < 1e-6 for x in later)  # pick_lift: lifted to the cap
+    first = read_shard(out / "shard_00001.npz")
+    (out / "shard_00001.npz").unlink()  # an interrupted run
+    assert _cli(argv) == 0
+    again = read_shard(out / "shard_00001.npz")
+    for key in first:
+        np.testing.assert_array_equal(first[key], again[key])
+    with pytest.raises(ValueError, match="another seed or config"):
+        collect_dataset(out, 7, "random", env_kwargs=env_kwargs, seed=4, shard_size=4, show_progress=False)
