@@ -26,8 +26,9 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     a lift higher than its longest hanging length (0.35 m from the centre, 0.71 m from a corner), so under
     the cap only a grasp near the cloth's centre lifts all of it: the agent has to find the centre of a
     crumpled cloth, which a full mesh state (``mesh_estimated``, ``mesh_true``) tells it and a depth image
-    hides. The cap was chosen by measurement (`cloth_env.envs.calibrate`): at 0.40 m a single grasp at the
-    true centre vertex lifts the cloth from >= 95 % of start states and one at a corner from none (README).
+    hides. The cap was chosen by measurement (`cloth_env.envs.calibrate`, 40 generator start states): at
+    0.40 m one grasp of the true centre vertex lifts the whole cloth from 100 % of them and one of a corner
+    from 7.5 % (heavily folded cloths); at 0.30 m the centre succeeds from only 85 %.
 
     ## Action Space
     ``action_mode="pick_lift"`` (default): ``Box(-1, 1, (2,), float32)``, one grasp attempt per step.
@@ -86,12 +87,20 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     after a success it reports where it holds the cloth. In ``picker`` mode it is the picker.
 
     ## Rewards
-    ``reward = reward_lifted + reward_success`` with ``reward_lifted = lifted_fraction`` (the share of
-    vertices more than ``lift_threshold`` = 1 cm above the table, measured at the end of the hold in
-    ``pick_lift`` mode and after the step in ``picker`` mode) and ``reward_success = success_bonus`` (0 by
-    default) on success. ``info`` holds ``lifted_fraction``, ``is_success`` (``lifted_fraction >=
-    success_threshold`` = 0.99), ``reward_lifted``, ``reward_success``, ``sim_unstable``, ``attempt``
-    (grasps so far), ``grasped_vertex`` (-1 for none) and ``action_clipped``.
+    ``reward = reward_lifted + reward_time + reward_success`` with
+
+    - ``reward_lifted = lifted_fraction``: the share of vertices more than ``lift_threshold`` (1 cm) above
+      the table, measured at the end of the hold in ``pick_lift`` mode and after the step in ``picker``;
+    - ``reward_time = -time_penalty`` (-1 by default) every step;
+    - ``reward_success = success_bonus`` (0 by default) on success.
+
+    With the defaults a step earns ``lifted_fraction - 1``: 0 for a success, minus the share left on the
+    table otherwise, so the return is highest for the quickest success. (``time_penalty=0`` gives the bare
+    lifted fraction, but then every failed attempt still earns about 0.8, and failing twice before
+    succeeding returns more than succeeding at once: an agent learns to fail.) ``info`` holds
+    ``lifted_fraction``, ``is_success`` (``lifted_fraction >= success_threshold`` = 0.99), the three
+    ``reward_*`` terms, ``sim_unstable``, ``attempt`` (grasps so far), ``grasped_vertex`` (-1 for none) and
+    ``action_clipped``.
 
     ## Starting State
     A crumpled cloth at rest: a settled state of 1 to 4 random pick-lift-drag-release actions of
@@ -104,7 +113,8 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     - Truncated: after ``max_attempts`` (3) failed attempts in ``pick_lift`` mode; by the
       ``max_episode_steps`` of the registration (200: the ``picker`` horizon, which ``pick_lift`` never
       reaches); or when the simulation becomes numerically unstable (``info["sim_unstable"] = True``,
-      reward 0, the previous observation is returned; call ``reset()``, which works as usual).
+      reward ``-time_penalty`` as if nothing were lifted, the previous observation is returned; call
+      ``reset()``, which works as usual).
 
     ## Arguments
     ``gymnasium.make("ClothLift-v0", **kwargs)`` (after ``import cloth_env``, or with the id
@@ -128,6 +138,7 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     | ``settle_speed_tol``| float           | 0.1               | settled below this mean vertex speed (m/s)         |
     | ``lift_threshold``  | float           | 0.01              | a vertex is lifted above this height (m)           |
     | ``success_threshold``| float          | 0.99              | lifted fraction of a success                       |
+    | ``time_penalty``    | float           | 1.0               | reward subtracted every step                       |
     | ``success_bonus``   | float           | 0.0               | reward added on success                            |
     | ``picker_step``     | float           | 0.02              | picker displacement per unit action (m)            |
     | ``picker_substeps`` | int             | 10                | physics steps per ``picker`` step (action repeat)  |
@@ -152,7 +163,7 @@ class ClothLiftEnv(ClothEnv, EzPickle):
                  lift_speed: float = 2.0, hold_min_time: float = 0.1, hold_max_time: float = 0.3,
                  hold_speed_tol: float = 0.5, release_height: float = 0.25, settle_max_time: float = 0.3,
                  settle_speed_tol: float = 0.1, lift_threshold: float = 0.01, success_threshold: float = 0.99,
-                 success_bonus: float = 0.0, picker_step: float = 0.02, picker_substeps: int = 10,
+                 time_penalty: float = 1.0, success_bonus: float = 0.0, picker_step: float = 0.02, picker_substeps: int = 10,
                  grasp_reach: float = 0.02, scene: SceneConfig | dict | None = None,
                  start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
                  start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
@@ -163,7 +174,7 @@ class ClothLiftEnv(ClothEnv, EzPickle):
                           hold_max_time=hold_max_time, hold_speed_tol=hold_speed_tol, release_height=release_height,
                           settle_max_time=settle_max_time, settle_speed_tol=settle_speed_tol,
                           lift_threshold=lift_threshold, success_threshold=success_threshold,
-                          success_bonus=success_bonus, picker_step=picker_step, picker_substeps=picker_substeps,
+                          time_penalty=time_penalty, success_bonus=success_bonus, picker_step=picker_step, picker_substeps=picker_substeps,
                           grasp_reach=grasp_reach, scene=scene, start_states=start_states,
                           start_pool_size=start_pool_size, start_pool_seed=start_pool_seed, start_yaw=start_yaw,
                           start_generator=start_generator, render_width=render_width,
@@ -192,7 +203,7 @@ class ClothLiftEnv(ClothEnv, EzPickle):
         self.hold_min_time, self.hold_max_time, self.hold_speed_tol = float(hold_min_time), float(hold_max_time), float(hold_speed_tol)
         self.settle_max_time, self.settle_speed_tol = float(settle_max_time), float(settle_speed_tol)
         self.lift_threshold, self.success_threshold = float(lift_threshold), float(success_threshold)
-        self.success_bonus = float(success_bonus)
+        self.time_penalty, self.success_bonus = float(time_penalty), float(success_bonus)
         self.picker_step, self.picker_substeps, self.grasp_reach = float(picker_step), int(picker_substeps), float(grasp_reach)
         dim = 2 if action_mode == "pick_lift" else 4
         self.action_space = spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
@@ -229,11 +240,11 @@ class ClothLiftEnv(ClothEnv, EzPickle):
                     vertex, lifted = self._picker_move(action)
         except SimulationUnstableError:
             self._needs_reset = True
-            info = self._info(0.0, False, vertex, clipped, unstable=True)
-            return self._last_obs.copy(), 0.0, False, True, info
+            info = self._info(0.0, False, vertex, clipped, unstable=True)  # nothing counts as lifted
+            return self._last_obs.copy(), -self.time_penalty, False, True, info
         success = lifted >= self.success_threshold
         info = self._info(lifted, success, vertex, clipped)
-        reward = info["reward_lifted"] + info["reward_success"]
+        reward = info["reward_lifted"] + info["reward_time"] + info["reward_success"]
         truncated = self.action_mode == "pick_lift" and not success and self._attempts >= self.max_attempts
         self._needs_reset = success or truncated
         obs = self.observe()
@@ -330,5 +341,6 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     def _info(self, lifted: float, success: bool, vertex: int, clipped: bool, unstable: bool = False
               ) -> dict[str, Any]:
         return {"lifted_fraction": float(lifted), "is_success": bool(success), "reward_lifted": float(lifted),
+                "reward_time": -self.time_penalty,
                 "reward_success": self.success_bonus if success else 0.0, "sim_unstable": unstable,
                 "attempt": self._attempts, "grasped_vertex": int(vertex), "action_clipped": clipped}

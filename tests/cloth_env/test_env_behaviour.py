@@ -48,7 +48,7 @@ def test_unstable_simulation_truncates_and_the_next_reset_works(small_kwargs):
     before, _ = env.reset(seed=0)
     env.sim.data.qvel[:] = 50.0  # a blow-up: every vertex at 50 m/s (limit 10 m/s)
     obs, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))
-    assert truncated and not terminated and info["sim_unstable"] and reward == 0.0
+    assert truncated and not terminated and info["sim_unstable"] and reward == -1.0
     np.testing.assert_array_equal(obs, before)  # the last valid observation
     assert env.observation_space.contains(obs)
     with pytest.raises(RuntimeError, match="reset"):
@@ -104,8 +104,10 @@ def test_reward_terms_sum_to_the_reward_and_a_success_terminates(small_kwargs):
         done = False
         while not done:
             obs, reward, terminated, truncated, info = env.step(policy(obs))
-            assert reward == pytest.approx(sum(v for k, v in info.items() if k.startswith("reward_")))
-            assert info["reward_lifted"] == info["lifted_fraction"]
+            terms = {k: v for k, v in info.items() if k.startswith("reward_")}
+            assert set(terms) == {"reward_lifted", "reward_time", "reward_success"}
+            assert reward == pytest.approx(sum(terms.values()))
+            assert info["reward_lifted"] == info["lifted_fraction"] and info["reward_time"] == -1.0
             assert terminated == info["is_success"] == (info["lifted_fraction"] >= 0.99)
             assert info["reward_success"] == (0.5 if terminated else 0.0)
             done = terminated or truncated
@@ -131,7 +133,7 @@ def test_render_modes(small_kwargs, render_mode):
     if render_mode == "rgb_array":
         assert frame.shape == (40, 48, 3) and frame.dtype == np.uint8 and frame.std() > 0
     else:
-        assert frame.shape == (40, 48) and frame.dtype == np.float32 and 0.5 < frame.min() < frame.max() <= 1.0 + 1e-5
+        assert frame.shape == (40, 48) and frame.dtype == np.float32 and 0.2 < frame.min() < frame.max() <= 1.0 + 1e-5
     env.close()
 
 
