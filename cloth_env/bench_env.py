@@ -4,8 +4,9 @@ the share of step time spent in physics, rendering (the observation's depth imag
 Figures are for one process with one torch thread (per core), random actions, at the environment's
 defaults (21x21 cloth, 128x128 depth, the default estimator architecture). ``steps_per_s`` counts step()
 time only, ``steps_per_s_with_resets`` adds the resets; the shares are of steps plus resets (render and
-estimate run in both). Start states come from a 4-state cache pool, generated before timing on first use. Without the shipped
-estimator checkpoint, an untrained checkpoint of the default architecture stands in (the same compute).
+estimate run in both). Start states come from a 4-state cache pool, generated before timing on first use.
+Without the shipped estimator checkpoint, an untrained checkpoint of the default architecture stands in
+(the same compute).
 
 ``python -m cloth_env.bench_env --random-steps 1000`` runs the 1,000-random-step check of every mode
 instead: it counts observations that are non-finite or outside the observation space (must be 0).

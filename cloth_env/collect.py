@@ -237,7 +237,8 @@ def add_collect_subcommand(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="collection seed")
     p.add_argument("--obs-mode", choices=("mesh_estimated", "mesh_true", "depth"), default=None,
                    help="observation mode (default: mesh_true for random/centre_true, else mesh_estimated)")
-    p.add_argument("--env-kwargs", default=None, help='JSON keyword arguments of gymnasium.make, e.g. \'{"height_cap": 0.4}\'')
+    p.add_argument("--env-kwargs", default=None,
+                   help='JSON keyword arguments of gymnasium.make, e.g. \'{"height_cap": 0.4}\'')
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
     p.add_argument("--workers", type=int, default=1, help="parallel environment processes (data does not depend on it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

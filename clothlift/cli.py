@@ -113,9 +113,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_demo)
 
+    from cloth_env.collect import add_collect_subcommand
     from estimator.cli import add_subcommands
 
     add_subcommands(sub)
+    add_collect_subcommand(sub)
     return parser
 
 

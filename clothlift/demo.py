@@ -1,5 +1,7 @@
 """``clothlift demo``: simulate a few crumpled cloths, estimate each mesh from its depth image with the
-shipped checkpoint, and plot the depth image, the simulated mesh and the estimate side by side."""
+shipped checkpoint, and plot the depth image, the simulated mesh and the estimate side by side; then run
+one ``ClothLift-v0`` episode on estimated mesh states with the scripted estimated-centre policy and
+write its frames."""
 
 from __future__ import annotations
 
@@ -30,6 +32,35 @@ def run_demo(out: str | Path, samples: int = 4, seed: int = 0) -> list[Path]:
         paths.append(save_sample_figure(
             s.depth, s.vertices, data.grid_n, out / f"sample_{i:02d}.png",
             f"sample {i}: sequence {s.sequence}, after action {s.step + 1}", estimate=estimates[i]))
+    lines = [f"sample {i}: mean vertex error {e:.2f} cm\n" for i, e in enumerate(errors_cm)]
+    frames, episode = run_episode(out / "episode", seed)
     summary = out / "summary.txt"
-    summary.write_text("".join(f"sample {i}: mean vertex error {e:.2f} cm\n" for i, e in enumerate(errors_cm)))
-    return [*paths, summary]
+    summary.write_text("".join(lines) + episode)
+    return [*paths, *frames, summary]
+
+
+def run_episode(out: Path, seed: int = 0) -> tuple[list[Path], str]:
+    """One seeded ``ClothLift-v0`` episode (mesh_estimated, scripted estimated-centre pick); one RGB frame
+    per step. Returns the frame paths and a one-line summary."""
+    import gymnasium as gym
+    import matplotlib.pyplot as plt
+
+    import cloth_env  # noqa: F401  (registers ClothLift-v0)
+    from cloth_env.policies import EstimatedCentrePolicy
+
+    out.mkdir(parents=True, exist_ok=True)
+    env = gym.make("ClothLift-v0", obs_mode="mesh_estimated", render_mode="rgb_array", start_states="generate")
+    policy = EstimatedCentrePolicy(env)
+    obs, info = env.reset(seed=seed)
+    frames, step, done = [], 0, False
+    plt.imsave(out / "frame_00.png", env.render())
+    frames.append(out / "frame_00.png")
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        step += 1
+        frames.append(out / f"frame_{step:02d}.png")
+        plt.imsave(frames[-1], env.render())
+        done = terminated or truncated
+    env.close()
+    return frames, (f"ClothLift-v0 episode (seed {seed}, estimated-centre policy): {step} attempt(s), "
+                    f"lifted fraction {info['lifted_fraction']:.3f}, success {bool(info['is_success'])}\n")

@@ -36,7 +36,8 @@ def compare(episodes: int = 100, seed: int = 10_000, sb3_estimated: str | None =
 
     torch.set_num_threads(1)
     env_kwargs = {"start_pool_seed": 1, **(env_kwargs or {})}  # held-out start states, as train_sb3 evaluates
-    rows_spec = [("random", "random", "mesh_true"), ("scripted, estimated centre", "centre_estimated", "mesh_estimated"),
+    rows_spec = [("random", "random", "mesh_true"),
+                 ("scripted, estimated centre", "centre_estimated", "mesh_estimated"),
                  ("SB3 SAC on mesh_estimated", sb3_estimated, "mesh_estimated"),
                  ("SB3 SAC on mesh_true", sb3_true, "mesh_true"), ("scripted, true centre", "centre_true", "mesh_true")]
     seeds = range(seed, seed + episodes)
@@ -63,8 +64,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
         if "success_rate" not in r:
             lines.append(f"| {r['policy']} | {r['obs_mode']} | ({r['note']}) | | | |")
         else:
-            lines.append(f"| {r['policy']} | {r['obs_mode']} | {100 * r['success_rate']:.0f} % | {r['mean_return']:.2f} "
-                         f"| {r['mean_attempts']:.2f} | {r['mean_final_lifted']:.3f} |")
+            lines.append(f"| {r['policy']} | {r['obs_mode']} | {100 * r['success_rate']:.0f} % "
+                         f"| {r['mean_return']:.2f} | {r['mean_attempts']:.2f} | {r['mean_final_lifted']:.3f} |")
     return "\n".join(lines)
 
 

@@ -81,7 +81,7 @@ class ObservationLayout:
         return np.concatenate([low, g_low]), np.concatenate([high, g_high])
 
     def split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        """Named views of ``obs`` ``(..., size)``: ``mesh (..., V, 3)`` or ``depth (..., H, W)``, ``gripper (..., 4)``."""
+        """Named views of ``obs (..., size)``: ``mesh (..., V, 3)`` or ``depth (..., H, W)``; ``gripper (..., 4)``."""
         obs = np.asarray(obs)
         if obs.shape[-1] != self.size:
             raise ValueError(f"observation has {obs.shape[-1]} entries; the {self.obs_mode} layout has {self.size}")

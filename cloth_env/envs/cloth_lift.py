@@ -163,22 +163,13 @@ class ClothLiftEnv(ClothEnv, EzPickle):
                  lift_speed: float = 2.0, hold_min_time: float = 0.1, hold_max_time: float = 0.3,
                  hold_speed_tol: float = 0.5, release_height: float = 0.25, settle_max_time: float = 0.3,
                  settle_speed_tol: float = 0.1, lift_threshold: float = 0.01, success_threshold: float = 0.99,
-                 time_penalty: float = 1.0, success_bonus: float = 0.0, picker_step: float = 0.02, picker_substeps: int = 10,
-                 grasp_reach: float = 0.02, scene: SceneConfig | dict | None = None,
+                 time_penalty: float = 1.0, success_bonus: float = 0.0, picker_step: float = 0.02,
+                 picker_substeps: int = 10, grasp_reach: float = 0.02, scene: SceneConfig | dict | None = None,
                  start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
                  start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
                  render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1):
-        EzPickle.__init__(self, obs_mode=obs_mode, action_mode=action_mode, render_mode=render_mode,
-                          checkpoint=checkpoint, height_cap=height_cap, max_attempts=max_attempts,
-                          pick_workspace=pick_workspace, lift_speed=lift_speed, hold_min_time=hold_min_time,
-                          hold_max_time=hold_max_time, hold_speed_tol=hold_speed_tol, release_height=release_height,
-                          settle_max_time=settle_max_time, settle_speed_tol=settle_speed_tol,
-                          lift_threshold=lift_threshold, success_threshold=success_threshold,
-                          time_penalty=time_penalty, success_bonus=success_bonus, picker_step=picker_step, picker_substeps=picker_substeps,
-                          grasp_reach=grasp_reach, scene=scene, start_states=start_states,
-                          start_pool_size=start_pool_size, start_pool_seed=start_pool_seed, start_yaw=start_yaw,
-                          start_generator=start_generator, render_width=render_width,
-                          render_height=render_height, torch_threads=torch_threads)
+        arguments = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+        EzPickle.__init__(self, **arguments)  # pickling rebuilds the env from its arguments
         if action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action_mode {action_mode!r}; valid modes are {ACTION_MODES}")
         positive = dict(height_cap=height_cap, max_attempts=max_attempts, pick_workspace=pick_workspace,
@@ -198,18 +189,17 @@ class ClothLiftEnv(ClothEnv, EzPickle):
                          start_pool_seed=start_pool_seed, start_yaw=start_yaw, start_generator=start_generator,
                          render_width=render_width, render_height=render_height, torch_threads=torch_threads)
         self.action_mode = action_mode
-        self.height_cap, self.max_attempts, self.pick_workspace = float(height_cap), int(max_attempts), float(pick_workspace)
-        self.lift_speed, self.release_height = float(lift_speed), float(release_height)
-        self.hold_min_time, self.hold_max_time, self.hold_speed_tol = float(hold_min_time), float(hold_max_time), float(hold_speed_tol)
-        self.settle_max_time, self.settle_speed_tol = float(settle_max_time), float(settle_speed_tol)
-        self.lift_threshold, self.success_threshold = float(lift_threshold), float(success_threshold)
-        self.time_penalty, self.success_bonus = float(time_penalty), float(success_bonus)
-        self.picker_step, self.picker_substeps, self.grasp_reach = float(picker_step), int(picker_substeps), float(grasp_reach)
+        for name in ("height_cap", "pick_workspace", "lift_speed", "release_height", "hold_min_time", "hold_max_time",
+                     "hold_speed_tol", "settle_max_time", "settle_speed_tol", "lift_threshold", "success_threshold",
+                     "time_penalty", "success_bonus", "picker_step", "grasp_reach"):
+            setattr(self, name, float(arguments[name]))
+        self.max_attempts, self.picker_substeps = int(max_attempts), int(picker_substeps)
         dim = 2 if action_mode == "pick_lift" else 4
         self.action_space = spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
         dt = self.sim.cloth.timestep
         # one frame per attempt (shown for 0.5 s) / per picker step (real time)
-        self.metadata = {**self.metadata, "render_fps": 2 if action_mode == "pick_lift" else 1.0 / (picker_substeps * dt)}
+        fps = 2 if action_mode == "pick_lift" else 1.0 / (picker_substeps * dt)
+        self.metadata = {**self.metadata, "render_fps": fps}
         self.home = np.array([0.0, 0.0, self.height_cap])
         self._picker = self.home.copy()
         self._attempts, self._needs_reset, self._last_obs = 0, True, None

@@ -19,7 +19,7 @@ MODES = [(o, a) for o in ("mesh_estimated", "mesh_true", "depth") for a in ("pic
 
 def test_import_is_cheap_and_both_ids_make_the_env(small_kwargs):
     code = ("import sys, cloth_env, gymnasium\n"
-            "assert 'mujoco' not in sys.modules and 'torch' not in sys.modules, 'import cloth_env loaded MuJoCo/torch'\n"
+            "assert 'mujoco' not in sys.modules and 'torch' not in sys.modules, 'loaded MuJoCo/torch'\n"
             "assert 'ClothLift-v0' in gymnasium.registry\n")
     subprocess.run([sys.executable, "-c", code], check=True)
     # a fresh interpreter that never imported cloth_env: the module-qualified id imports it

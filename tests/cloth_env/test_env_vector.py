@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 import cloth_env  # noqa: F401
+from stable_baselines3.common.logger import Logger
 
 
 def test_async_vector_env_with_two_workers(small_kwargs):
@@ -37,6 +38,7 @@ def test_sb3_subproc_vec_env_with_two_workers_and_sac(small_kwargs):
     try:
         model = SAC("MlpPolicy", venv, learning_starts=4, batch_size=4, buffer_size=100, seed=0,
                     policy_kwargs={"net_arch": [16]}, device="cpu")
+        model.set_logger(Logger(None, []))  # no log directory under /tmp
         model.learn(total_timesteps=10)
         actions, _ = model.predict(venv.reset(), deterministic=True)
         assert actions.shape == (2, 2) and np.all(np.abs(actions) <= 1)
@@ -50,5 +52,6 @@ def test_ppo_mlp_policy_on_the_picker_mode(small_kwargs):
     env = gym.make("ClothLift-v0", **small_kwargs("depth", "picker"))
     model = PPO("MlpPolicy", env, n_steps=16, batch_size=8, n_epochs=1, seed=0, policy_kwargs={"net_arch": [16]},
                 device="cpu")
+    model.set_logger(Logger(None, []))
     model.learn(total_timesteps=16)
     env.close()

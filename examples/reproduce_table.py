@@ -1,0 +1,66 @@
+"""Reproduce the thesis' Table 4.1 on our data, from scratch: GAT vs MLP baseline, plus the cutout ablation.
+
+Generates a dataset with `clothlift generate` defaults (or reuses ``--data``), trains the default GAT
+with cutout, the MLP baseline with cutout and the GAT without cutout (same data, epochs, schedule and
+seed), evaluates all three on the test split (unoccluded and under 10/25/40 % occlusion) and writes
+``OUT/table.md`` and ``OUT/table.json``. Every step resumes when rerun with the same arguments.
+
+    python examples/reproduce_table.py --out runs/table --samples 750 --epochs 8 --lr 5e-4 --lr-final 5e-5
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from cloth_env.generator import GeneratorConfig, generate_dataset
+from estimator.evaluate import evaluate
+from estimator.train import TrainConfig, train
+
+RUNS = {"gat": ("gat", 0.5), "mlp": ("mlp", 0.5), "gat_nocutout": ("gat", 0.0)}
+
+
+def metrics_row(name: str, train_result: dict, test_result: dict) -> str:
+    occluded = test_result["occlusion"]["rect"]["25"]["mve_cm"]
+    return (f"| {name} | {train_result['l1']:.4f} | {train_result['mve_cm']:.2f} | {test_result['l1']:.4f} | "
+            f"{test_result['mve_cm']:.2f} | {test_result['mve_sym_cm']:.2f} | {occluded:.2f} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", default="runs/table")
+    parser.add_argument("--data", help="existing dataset directory (skips generation)")
+    parser.add_argument("--samples", type=int, default=750)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--epochs", type=int, default=8)
+    parser.add_argument("--lr", type=float, default=5e-4)
+    parser.add_argument("--lr-final", type=float, default=5e-5)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=None)
+    args = parser.parse_args()
+    out = Path(args.out)
+    data = Path(args.data) if args.data else out / "data"
+    if not args.data:
+        generate_dataset(data, args.samples, GeneratorConfig(), seed=1, workers=args.workers)
+    results = {}
+    for name, (model, cutout) in RUNS.items():
+        run = out / name
+        config = TrainConfig(data=str(data), out=str(run), model=model, epochs=args.epochs, lr=args.lr,
+                             lr_final=args.lr_final, cutout_prob=cutout, seed=args.seed, threads=args.threads,
+                             resume=(run / "train_state.pt").exists())
+        checkpoint = train(config)
+        results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",)),
+                         "test": evaluate(checkpoint, data, "test")}
+    gat, mlp = results["gat"]["test"]["mve_cm"], results["mlp"]["test"]["mve_cm"]
+    lines = ["| model | train l1 (m) | train mve (cm) | test l1 (m) | test mve (cm) | test mve_sym (cm) | "
+             "test mve, 25 % occluded (cm) |", "|---|---|---|---|---|---|---|"]
+    lines += [metrics_row(name, r["train"], r["test"]) for name, r in results.items()]
+    lines.append(f"\nGAT test mve vs MLP: {100 * (1 - gat / mlp):+.1f} % less error (thesis: 38 % less).")
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+    (out / "table.json").write_text(json.dumps(results, indent=1))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
