@@ -16,3 +16,12 @@ def test_generate_show_stats_through_the_cli(tmp_path, capsys):
     assert main(["stats", str(out)]) == 0
     stats = json.loads(capsys.readouterr().out)
     assert stats["samples"] == 2 and stats["min_vertex_z_m"] > -0.004
+
+
+def test_demo_estimates_with_the_shipped_checkpoint_and_runs_an_episode(tmp_path):
+    from clothlift.demo import run_demo
+
+    paths = run_demo(tmp_path / "demo", samples=1)
+    summary = (tmp_path / "demo" / "summary.txt").read_text()
+    assert "sample 0: mean vertex error" in summary and "ClothLift-v0 episode" in summary
+    assert all(p.stat().st_size > 0 for p in paths)

@@ -140,12 +140,12 @@ def test_render_modes(small_kwargs, render_mode):
 def test_record_video_writes_a_file(small_kwargs, tmp_path):
     pytest.importorskip("moviepy")
     env = gym.make("ClothLift-v0", render_mode="rgb_array", **small_kwargs("mesh_true", "picker"))
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda e: True, disable_logger=True)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda e: True, disable_logger=True)
     env.reset(seed=0)
     for _ in range(5):
         env.step(env.action_space.sample())
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list((tmp_path / "videos").glob("*.mp4"))
 
 
 def test_start_states_cache_is_reused_and_keyed_by_config(env_files, small_scene):
