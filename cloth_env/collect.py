@@ -147,8 +147,6 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
     Returns:
         The manifest.
     """
-    from cloth_env.generator import _check_or_write_request
-
     if samples < 1 or workers < 1 or shard_size < 1:
         raise ValueError("samples, workers and shard_size must be at least 1")
     env_kwargs = json.loads(json.dumps(dict(env_kwargs or {}), default=_jsonable))
@@ -156,20 +154,9 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     request = {"seed": seed, "env": env_id, "env_kwargs": env_kwargs, "policy": str(policy), "shard_size": shard_size}
-    _check_or_write_request(out, request)
-    for stale in out.glob("*.tmp"):
-        stale.unlink()
-    counts = [min(shard_size, samples - k * shard_size) for k in range(-(-samples // shard_size))]
-    todo = []
-    for k, count in enumerate(counts):
-        path = out / dataset.shard_name(k)
-        if path.exists():
-            try:
-                if len(dataset.read_shard(path)["depth"]) == count:
-                    continue
-            except dataset.DatasetError as err:
-                tqdm.write(f"recollecting {path.name}: {err}")
-        todo.append((out, seed, k, count))
+    dataset.check_or_write_request(out, request)
+    counts, pending = dataset.pending_shards(out, samples, shard_size)
+    todo = [(out, seed, k, count) for k, count in pending]
     bar = tqdm(total=samples, initial=samples - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
                desc="collect")
     if todo and workers == 1:

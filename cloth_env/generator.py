@@ -8,7 +8,6 @@ interrupted run resumes by generating just the shards whose files are missing.
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import queue
 import time
@@ -161,24 +160,6 @@ def _describe_camera(config: GeneratorConfig) -> dict[str, Any]:
     return description
 
 
-def _check_or_write_request(out: Path, request: dict[str, Any]) -> None:
-    """Refuse to resume into a directory started with another seed or config (that would mix datasets).
-
-    The sample count may change: shard ``k`` is the same whatever the total, so a dataset can be grown
-    or cut to a shorter prefix by rerunning with another ``--samples``.
-    """
-    path = out / "generation.json"
-    request = json.loads(json.dumps(request))  # tuples -> lists, as read back
-    if path.exists():
-        previous = json.loads(path.read_text())
-        if previous != request:
-            changed = sorted(k for k in set(previous) | set(request) if previous.get(k) != request.get(k))
-            raise ValueError(f"{out} holds a generation started with another seed or config (differs in {changed}); "
-                             "rerun with the same arguments to resume, or use another --out directory")
-    else:
-        path.write_text(json.dumps(request, indent=1))
-
-
 def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | None = None, seed: int = 0,
                      workers: int = 1, show_progress: bool = True) -> dict[str, Any]:
     """Generate (or finish generating) a dataset of ``samples`` samples in ``out``.
@@ -193,21 +174,9 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     config_dict = asdict(config)
-    _check_or_write_request(out, {"seed": seed, "generator": config_dict})
-    for stale in out.glob("*.tmp"):
-        stale.unlink()
-    counts = [min(config.shard_size, samples - k * config.shard_size)
-              for k in range(-(-samples // config.shard_size))]
-    todo = []
-    for k, count in enumerate(counts):
-        path = out / dataset.shard_name(k)
-        if path.exists():
-            try:
-                if len(dataset.read_shard(path)["depth"]) == count:
-                    continue
-            except dataset.DatasetError as err:
-                tqdm.write(f"regenerating {path.name}: {err}")
-        todo.append((out, seed, k, count))
+    dataset.check_or_write_request(out, {"seed": seed, "generator": config_dict})
+    counts, pending = dataset.pending_shards(out, samples, config.shard_size)
+    todo = [(out, seed, k, count) for k, count in pending]
     started, dropped = time.time(), 0
     bar = tqdm(total=samples, initial=samples - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
                desc="generate", smoothing=0.1)

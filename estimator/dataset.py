@@ -127,6 +127,51 @@ def read_shard(path: Path, expected_sha256: str | None = None) -> dict[str, np.n
     return arrays
 
 
+def check_or_write_request(directory: Path, request: dict[str, Any]) -> None:
+    """Refuse to resume into a directory started with another seed or config (that would mix datasets).
+
+    ``request`` (JSON types) is stored as ``generation.json`` on the first run and compared on later
+    ones. The sample count is not part of it: shard ``k`` is the same whatever the total, so a dataset
+    can be grown or cut to a shorter prefix by rerunning with another sample count.
+    """
+    path = Path(directory) / "generation.json"
+    request = json.loads(json.dumps(request))  # tuples -> lists, as read back
+    if path.exists():
+        previous = json.loads(path.read_text())
+        if previous != request:
+            changed = sorted(k for k in set(previous) | set(request) if previous.get(k) != request.get(k))
+            raise ValueError(f"{directory} holds a dataset started with another seed or config (differs in "
+                             f"{changed}); rerun with the same arguments to resume, or use another --out directory")
+    else:
+        path.write_text(json.dumps(request, indent=1))
+
+
+def pending_shards(directory: Path, samples: int, shard_size: int) -> tuple[list[int], list[tuple[int, int]]]:
+    """Plan (or resume) writing ``samples`` samples in shards of ``shard_size``.
+
+    Removes leftover ``*.tmp`` files of an interrupted write and verifies the shards already on disk.
+
+    Returns:
+        The sample count of every shard, and ``(index, count)`` of the shards still to write (missing,
+        of another size, or corrupt: those are reported and rewritten).
+    """
+    directory = Path(directory)
+    for stale in directory.glob("*.tmp"):
+        stale.unlink()
+    counts = [min(shard_size, samples - k * shard_size) for k in range(-(-samples // shard_size))]
+    todo = []
+    for k, count in enumerate(counts):
+        path = directory / shard_name(k)
+        if path.exists():
+            try:
+                if len(read_shard(path)["depth"]) == count:
+                    continue
+            except DatasetError as err:
+                print(f"rewriting {path.name}: {err}")
+        todo.append((k, count))
+    return counts, todo
+
+
 def write_manifest(directory: Path, manifest: dict[str, Any]) -> None:
     """Write ``manifest.json`` atomically."""
     path = Path(directory) / MANIFEST_NAME
