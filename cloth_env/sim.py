@@ -148,23 +148,30 @@ class ClothSim:
             self.grasped[g] = np.zeros(0, dtype=np.int64)
             self.data.mocap_pos[self._grip_mocap[g]] = (0.0, 0.0, PARK_Z)
 
-    def move(self, targets: dict[int, np.ndarray], speed: float = 0.5) -> None:
-        """Move grippers in straight lines to world targets (m) at ``speed`` (m/s), simultaneously.
+    def move(self, targets: dict[int, np.ndarray], speed: float = 0.5, smooth: bool = False) -> float:
+        """Move grippers in straight lines to world targets (m), simultaneously; return the time taken (s).
 
         Args:
-            targets: gripper index -> target ``(3,)`` position; all arrive together, the longest path
-                at ``speed``.
+            targets: gripper index -> target ``(3,)`` position; all arrive together.
+            speed: the longest path's peak speed (m/s).
+            smooth: False: constant ``speed``, starting and stopping at once (the generator's motion);
+                True: a minimum-jerk profile (start and stop at rest, peak ``speed``, mean
+                ``speed / 1.875``), which swings the hanging cloth less.
         """
         if speed <= 0:
             raise ValueError(f"speed must be positive, got {speed}")
         starts = {g: self.data.mocap_pos[self._grip_mocap[g]].copy() for g in targets}
         ends = {g: np.asarray(t, dtype=np.float64).reshape(3) for g, t in targets.items()}
         length = max((np.linalg.norm(ends[g] - starts[g]) for g in targets), default=0.0)
-        steps = max(1, int(np.ceil(length / speed / self.cloth.timestep)))
+        duration = length / speed * (1.875 if smooth else 1.0)
+        steps = max(1, int(np.ceil(duration / self.cloth.timestep)))
         for k in range(1, steps + 1):
+            s = k / steps
+            progress = 10 * s**3 - 15 * s**4 + 6 * s**5 if smooth else s
             for g in targets:
-                self.data.mocap_pos[self._grip_mocap[g]] = starts[g] + (ends[g] - starts[g]) * (k / steps)
+                self.data.mocap_pos[self._grip_mocap[g]] = starts[g] + (ends[g] - starts[g]) * progress
             self.step()
+        return steps * self.cloth.timestep
 
     def hold(self, duration: float) -> None:
         """Simulate ``duration`` seconds without moving the grippers."""

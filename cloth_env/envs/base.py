@@ -97,17 +97,10 @@ class ObservationLayout:
 def move_smooth(sim: ClothSim, gripper: int, target: np.ndarray, max_speed: float) -> float:
     """Move ``gripper`` to ``target`` (m) on a minimum-jerk profile peaking at ``max_speed`` (m/s).
 
-    Starting and stopping smoothly makes the hanging cloth swing far less than `ClothSim.move`'s constant
-    speed. Returns the simulated time (s).
+    Starting and stopping smoothly makes the hanging cloth swing far less than a constant speed.
+    Returns the simulated time (s).
     """
-    start = sim.gripper_positions()[gripper].astype(np.float64)
-    target = np.asarray(target, dtype=np.float64)
-    length = float(np.linalg.norm(target - start))
-    steps = max(1, int(np.ceil(1.875 * length / max_speed / sim.cloth.timestep)))
-    for k in range(1, steps + 1):
-        s = k / steps
-        sim.move({gripper: start + (target - start) * (10 * s**3 - 15 * s**4 + 6 * s**5)}, speed=1e9)
-    return steps * sim.cloth.timestep
+    return sim.move({gripper: target}, max_speed, smooth=True)
 
 
 class ClothEnv(gym.Env):
