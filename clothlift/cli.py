@@ -35,7 +35,7 @@ def _show(args: argparse.Namespace) -> int:
     data = open_dataset(args.data, args.split)
     sample = data[args.index]
     title = f"{args.data} [{args.split or 'all'} #{args.index}] sequence {sample.sequence} step {sample.step}"
-    print(save_sample_figure(sample.depth, sample.vertices, data.grid_n, args.out, title))
+    print(save_sample_figure(sample.depth, sample.vertices, args.out, title))
     return 0
 
 

@@ -30,7 +30,7 @@ def run_demo(out: str | Path, samples: int = 4, seed: int = 0) -> list[Path]:
     for i in range(len(data)):
         s = data[i]
         paths.append(save_sample_figure(
-            s.depth, s.vertices, data.grid_n, out / f"sample_{i:02d}.png",
+            s.depth, s.vertices, out / f"sample_{i:02d}.png",
             f"sample {i}: sequence {s.sequence}, after action {s.step + 1}", estimate=estimates[i]))
     lines = [f"sample {i}: mean vertex error {e:.2f} cm\n" for i, e in enumerate(errors_cm)]
     frames, episode = run_episode(out / "episode", seed)

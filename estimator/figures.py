@@ -9,7 +9,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from pathlib import Path
 
@@ -22,44 +21,7 @@ import numpy as np  # noqa: E402
 from estimator.evaluate import LEVELS, load_split, occluded_inputs, open_for_data  # noqa: E402
 from estimator.inference import predict_batched  # noqa: E402
 from estimator.metrics import per_sample_mve  # noqa: E402
-
-
-def _limits(*meshes: np.ndarray) -> np.ndarray:
-    pts = np.concatenate([m.reshape(-1, 3) for m in meshes])
-    lo, hi = pts.min(0), pts.max(0)
-    centre, half = (lo + hi) / 2, max((hi - lo)[:2].max() / 2, 0.05) * 1.05
-    return np.array([[centre[0] - half, centre[0] + half], [centre[1] - half, centre[1] + half],
-                     [min(lo[2], 0.0), max(hi[2], 0.0) + 0.02]])
-
-
-def _mesh(ax, truth: np.ndarray, pred: np.ndarray | None, limits: np.ndarray, title: str,
-          color: str = "tab:blue") -> None:
-    n = math.isqrt(len(truth))
-    grid = lambda v, k: v[:, k].reshape(n, n)  # noqa: E731
-    ax.plot_surface(grid(truth, 0), grid(truth, 1), grid(truth, 2), color="0.6", alpha=0.45, linewidth=0)
-    if pred is not None:
-        ax.plot_wireframe(grid(pred, 0), grid(pred, 1), grid(pred, 2), color=color, linewidth=0.5)
-    ax.set_xlim(*limits[0])
-    ax.set_ylim(*limits[1])
-    ax.set_zlim(*limits[2])
-    ax.set_box_aspect((1, 1, max((limits[2, 1] - limits[2, 0]) / (limits[0, 1] - limits[0, 0]), 0.15)))
-    ax.view_init(elev=35, azim=-60)
-    ax.set_title(title, fontsize=8)
-    ax.tick_params(labelsize=5)
-    ax.locator_params(axis="z", nbins=3)
-
-
-def _depth(ax, depth: np.ndarray, title: str) -> None:
-    ax.imshow(depth, cmap="viridis")
-    ax.set_title(title, fontsize=8)
-    ax.axis("off")
-
-
-def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+from estimator.plotting import draw_depth, draw_mesh, mesh_limits, save_figure  # noqa: E402
 
 
 def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
@@ -83,14 +45,14 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
 
     fig = plt.figure(figsize=(9, 3 * k))
     for i in range(k):
-        _depth(fig.add_subplot(k, 3, 3 * i + 1), depth[i], f"depth (sample {pick[i]})")
-        _mesh(fig.add_subplot(k, 3, 3 * i + 2, projection="3d"), truth[i], pred[i], _limits(truth[i], pred[i]),
+        draw_depth(fig.add_subplot(k, 3, 3 * i + 1), depth[i], f"depth (sample {pick[i]})")
+        draw_mesh(fig.add_subplot(k, 3, 3 * i + 2, projection="3d"), truth[i], pred[i], mesh_limits(truth[i], pred[i]),
               f"{est.config.arch.upper()} (wire) vs truth (grey): {err[i]:.2f} cm")
         ax = fig.add_subplot(k, 3, 3 * i + 3)
         im = ax.imshow(np.linalg.norm(pred[i] - truth[i], axis=-1).reshape(n, n) * 100, cmap="magma")
         ax.set_title("vertex error (cm), grid rows x cols", fontsize=8)
         fig.colorbar(im, ax=ax, fraction=0.046)
-    paths.append(_save(fig, out / "fig4_1_predictions.png"))
+    paths.append(save_figure(fig, out / "fig4_1_predictions.png"))
 
     if baseline is not None:
         base = open_for_data(baseline, manifest, depth, data_dir)
@@ -98,24 +60,24 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
                                                                 predict_batched(base.model, depth), "tab:red")]
         fig = plt.figure(figsize=(9, 3 * k))
         for i in range(k):
-            _depth(fig.add_subplot(k, 3, 3 * i + 1), depth[i], f"depth (sample {pick[i]})")
-            lim = _limits(truth[i], *(p[i] for _, p, _ in models))
+            draw_depth(fig.add_subplot(k, 3, 3 * i + 1), depth[i], f"depth (sample {pick[i]})")
+            lim = mesh_limits(truth[i], *(p[i] for _, p, _ in models))
             for j, (name, p, color) in enumerate(models):
                 e = float(np.linalg.norm(p[i] - truth[i], axis=-1).mean() * 100)
-                _mesh(fig.add_subplot(k, 3, 3 * i + 2 + j, projection="3d"), truth[i], p[i], lim,
+                draw_mesh(fig.add_subplot(k, 3, 3 * i + 2 + j, projection="3d"), truth[i], p[i], lim,
                       f"{name}: {e:.2f} cm", color)
-        paths.append(_save(fig, out / "fig4_3_gat_vs_mlp.png"))
+        paths.append(save_figure(fig, out / "fig4_3_gat_vs_mlp.png"))
 
     if est.config.arch == "gat":
         steps = predict_batched(est.model, depth[:1], all_steps=True)[:, 0]  # (L + 1, V, 3)
         shown = np.unique(np.linspace(0, len(steps) - 1, 8).round().astype(int))
-        lim = _limits(truth[0], *steps[shown])
+        lim = mesh_limits(truth[0], *steps[shown])
         fig = plt.figure(figsize=(12, 6))
         for j, s in enumerate(shown):
             e = float(np.linalg.norm(steps[s] - truth[0], axis=-1).mean() * 100)
-            _mesh(fig.add_subplot(2, 4, j + 1, projection="3d"), truth[0], steps[s], lim,
+            draw_mesh(fig.add_subplot(2, 4, j + 1, projection="3d"), truth[0], steps[s], lim,
                   f"{'encoder' if s == 0 else f'after update {s}'}: {e:.2f} cm")
-        paths.append(_save(fig, out / "fig4_4_message_passing.png"))
+        paths.append(save_figure(fig, out / "fig4_4_message_passing.png"))
 
     far = manifest.get("camera", {}).get("far")
     fig = plt.figure(figsize=(12, 3 * len(LEVELS)))
@@ -124,9 +86,9 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
             x, achieved = occluded_inputs(depth[:1], fraction, shape, est.fill_value, est.config.cloth_z0, seed, far)
             p = predict_batched(est.model, x)[0]
             e = float(np.linalg.norm(p - truth[0], axis=-1).mean() * 100)
-            _depth(fig.add_subplot(len(LEVELS), 4, 4 * r + 2 * j + 1), x[0],
+            draw_depth(fig.add_subplot(len(LEVELS), 4, 4 * r + 2 * j + 1), x[0],
                    f"{shape}, {achieved * 100:.0f}% of cloth occluded")
-            _mesh(fig.add_subplot(len(LEVELS), 4, 4 * r + 2 * j + 2, projection="3d"), truth[0], p,
-                  _limits(truth[0], p), f"prediction: {e:.2f} cm")
-    paths.append(_save(fig, out / "fig4_5_occlusion.png"))
+            draw_mesh(fig.add_subplot(len(LEVELS), 4, 4 * r + 2 * j + 2, projection="3d"), truth[0], p,
+                  mesh_limits(truth[0], p), f"prediction: {e:.2f} cm")
+    paths.append(save_figure(fig, out / "fig4_5_occlusion.png"))
     return paths
