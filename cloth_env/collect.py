@@ -18,13 +18,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import multiprocessing as mp
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from cloth_env.shard_pool import run_shards
 from estimator import dataset
 
 EPISODES_PER_SHARD = 1000
@@ -171,22 +171,8 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
         finally:
             _worker.clear()
             env.close()
-    elif todo:
-        ctx = mp.get_context("spawn")
-        progress = ctx.Queue()
-        with ctx.Pool(min(workers, len(todo)), initializer=_init_worker,
-                      initargs=(env_id, env_kwargs, policy, seed, progress)) as pool:
-            pending, done = pool.imap_unordered(_run_shard, todo), 0
-            while done < len(todo):
-                while not progress.empty():
-                    bar.update(progress.get())
-                try:
-                    pending.next(timeout=0.2)
-                    done += 1
-                except mp.TimeoutError:
-                    continue
-        while not progress.empty():
-            bar.update(progress.get())
+    else:
+        run_shards(todo, _run_shard, workers, _init_worker, (env_id, env_kwargs, policy, seed), bar)
     bar.close()
     camera, cloth = _describe(env_id, env_kwargs)
     generator = {"env": env_id, "env_kwargs": env_kwargs, "policy": str(policy),

@@ -8,8 +8,6 @@ interrupted run resumes by generating just the shards whose files are missing.
 
 from __future__ import annotations
 
-import multiprocessing as mp
-import queue
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -20,6 +18,7 @@ from tqdm import tqdm
 
 from cloth_env.camera import DepthCamera
 from cloth_env.config import SceneConfig
+from cloth_env.shard_pool import run_shards
 from cloth_env.sim import ClothSim, SimulationUnstableError
 from estimator import dataset
 
@@ -177,29 +176,11 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
     dataset.check_or_write_request(out, {"seed": seed, "generator": config_dict})
     counts, pending = dataset.pending_shards(out, samples, config.shard_size)
     todo = [(out, seed, k, count) for k, count in pending]
-    started, dropped = time.time(), 0
+    started = time.time()
     bar = tqdm(total=samples, initial=samples - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
                desc="generate", smoothing=0.1)
-    if todo:
-        ctx = mp.get_context("spawn")
-        progress = ctx.Queue()
-        with ctx.Pool(min(workers, len(todo)), initializer=_init_worker, initargs=(config, progress)) as pool:
-            pending = pool.imap_unordered(_run_shard, todo)
-            done = 0
-            while done < len(todo):
-                try:
-                    while True:
-                        bar.update(progress.get(timeout=0.2))
-                except queue.Empty:
-                    pass
-                try:
-                    _, lost = pending.next(timeout=0.01)
-                    dropped += lost
-                    done += 1
-                except mp.TimeoutError:
-                    continue
-        while not progress.empty():
-            bar.update(progress.get())
+    results = run_shards(todo, _run_shard, workers, _init_worker, (config,), bar)
+    dropped = sum(lost for _, lost in results)
     bar.close()
     manifest = dataset.build_manifest(
         out, [dataset.shard_name(k) for k in range(len(counts))], seed, config.split_fractions,
