@@ -40,8 +40,8 @@ def test_collect_writes_the_dataset_format_and_resumes_by_shard(small_kwargs, tm
     assert later and all(np.isfinite(x.action[0, :3]).all() and np.isnan(x.action[1]).all() for x in later)
     assert all(abs(x.action[0, 2] - 0.40) < 1e-6 for x in later)  # pick_lift: lifted to the cap
     first = read_shard(out / "shard_00001.npz")
-    (out / "shard_00001.npz").unlink()  # an interrupted run
-    assert _cli(argv) == 0
+    (out / "shard_00001.npz").unlink()  # an interrupted run, finished by two workers this time
+    assert _cli(argv + ["--workers", "2"]) == 0
     again = read_shard(out / "shard_00001.npz")
     for key in first:
         np.testing.assert_array_equal(first[key], again[key])
