@@ -97,10 +97,9 @@ def test_mismatched_checkpoint_fails_at_construction_with_a_clear_error(small_kw
         ClothLiftEnv(**{**small_kwargs("mesh_estimated"), "checkpoint": str(wrong)})
 
 
-def test_missing_default_checkpoint_says_what_to_do(small_kwargs):
-    from estimator.inference import DEFAULT_CHECKPOINT
+def test_missing_default_checkpoint_says_what_to_do(small_kwargs, tmp_path, monkeypatch):
+    import estimator.inference
 
-    if DEFAULT_CHECKPOINT.is_file():
-        pytest.skip("the default checkpoint is shipped")
+    monkeypatch.setattr(estimator.inference, "DEFAULT_CHECKPOINT", tmp_path / "not_shipped.safetensors")
     with pytest.raises(FileNotFoundError, match="pass checkpoint="):
         ClothLiftEnv(**{**small_kwargs("mesh_estimated"), "checkpoint": None})
