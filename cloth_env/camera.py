@@ -38,12 +38,11 @@ class DepthCamera:
                 f"Mesa's software renderers with `apt-get install -y {DEBIAN_PACKAGES}` and use "
                 "MUJOCO_GL=egl (default) or MUJOCO_GL=osmesa.") from err
         self._options = mujoco.MjvOption()
-        focal = 0.5 * config.height / np.tan(np.deg2rad(config.fovy_deg) / 2)
-        self.intrinsics = np.array([[focal, 0.0, config.width / 2], [0.0, focal, config.height / 2], [0, 0, 1]])
-        self.position = np.asarray(config.position, dtype=np.float64)
-        # Columns are the camera's optical-frame axes in world coordinates: x right (+x world),
-        # y down in the image (-y world), z forward along the view direction (-z world).
-        self.world_from_camera = np.array([[1.0, 0, 0], [0, -1.0, 0], [0, 0, -1.0]])
+        self._description = describe_camera(config)
+        d = self._description
+        self.intrinsics = np.array([[d["fx"], 0.0, d["cx"]], [0.0, d["fy"], d["cy"]], [0, 0, 1]])
+        self.position = np.asarray(d["pos"], dtype=np.float64)
+        self.world_from_camera = np.asarray(d["world_from_camera"])
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
         """Depth image ``(H, W)`` float32 metres of the current state of ``data``."""
@@ -63,15 +62,24 @@ class DepthCamera:
         return backproject(depth, self.describe())
 
     def describe(self) -> dict[str, Any]:
-        """Intrinsics and pose as plain JSON types (stored in dataset manifests)."""
-        k = self.intrinsics
-        return {"width": self.config.width, "height": self.config.height, "fx": float(k[0, 0]),
-                "fy": float(k[1, 1]), "cx": float(k[0, 2]), "cy": float(k[1, 2]), "fovy_deg": self.config.fovy_deg,
-                "pos": self.position.tolist(), "world_from_camera": self.world_from_camera.tolist(),
-                "znear": self.config.znear, "far": self.config.zfar}
+        """Intrinsics and pose as plain JSON types (stored in dataset manifests); see `describe_camera`."""
+        return dict(self._description)
 
     def close(self) -> None:
         self._renderer.close()
+
+
+def describe_camera(config: CameraConfig) -> dict[str, Any]:
+    """Intrinsics and pose of the scene's depth camera for ``config``, as plain JSON types.
+
+    ``world_from_camera``'s columns are the optical-frame axes in world coordinates: x right (+x world),
+    y down in the image (-y world), z forward along the view direction (-z world).
+    """
+    focal = 0.5 * config.height / float(np.tan(np.deg2rad(config.fovy_deg) / 2))
+    return {"width": config.width, "height": config.height, "fx": focal, "fy": focal, "cx": config.width / 2,
+            "cy": config.height / 2, "fovy_deg": config.fovy_deg, "pos": [float(v) for v in config.position],
+            "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]],
+            "znear": config.znear, "far": config.zfar}
 
 
 def backproject(depth: np.ndarray, camera: dict[str, Any]) -> np.ndarray:

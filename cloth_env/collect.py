@@ -108,10 +108,10 @@ def _describe(env_id: str, env_kwargs: dict[str, Any]) -> tuple[dict[str, Any], 
     import gymnasium as gym
 
     import cloth_env  # noqa: F401
+    from cloth_env.camera import describe_camera
 
     env = gym.make(env_id, **{**env_kwargs, "obs_mode": "mesh_true"}).unwrapped
-    env.depth_image()  # opens the observation camera
-    camera, cloth = env._camera.describe(), env.scene.cloth
+    camera, cloth = describe_camera(env.scene.camera), env.scene.cloth
     env.close()
     return camera, cloth
 

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from cloth_env.camera import DepthCamera
+from cloth_env.camera import DepthCamera, describe_camera
 from cloth_env.config import SceneConfig
 from cloth_env.shard_pool import run_shards
 from cloth_env.sim import ClothSim, SimulationUnstableError
@@ -151,14 +151,6 @@ def _run_shard(job: tuple[Path, int, int, int]) -> tuple[int, int]:
     return shard, dropped
 
 
-def _describe_camera(config: GeneratorConfig) -> dict[str, Any]:
-    sim = ClothSim(config.scene)
-    camera = DepthCamera(sim.model, config.scene.camera)
-    description = camera.describe()
-    camera.close()
-    return description
-
-
 def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | None = None, seed: int = 0,
                      workers: int = 1, show_progress: bool = True) -> dict[str, Any]:
     """Generate (or finish generating) a dataset of ``samples`` samples in ``out``.
@@ -185,7 +177,7 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
     manifest = dataset.build_manifest(
         out, [dataset.shard_name(k) for k in range(len(counts))], seed, config.split_fractions,
         grid_n=config.scene.cloth.grid_n, cloth_side=config.scene.cloth.side,
-        cloth_radius=config.scene.cloth.radius, camera=_describe_camera(config), generator=config_dict,
+        cloth_radius=config.scene.cloth.radius, camera=describe_camera(config.scene.camera), generator=config_dict,
         source="clothlift generate")
     dataset.write_manifest(out, manifest)
     if todo and show_progress:
