@@ -9,7 +9,7 @@ import numpy as np
 
 from cloth_env.camera import DepthCamera
 from cloth_env.config import PRESETS, CameraConfig, ClothConfig, SceneConfig, scene_preset
-from cloth_env.generator import GeneratorConfig, apply_action, random_action
+from cloth_env.generator import GeneratorConfig, generate_shard
 from cloth_env.sim import ClothSim
 
 
@@ -43,24 +43,19 @@ def bench_depth(size: int, frames: int = 30) -> float:
     return rate
 
 
-def bench_generation(samples: int = 12, seed: int = 0) -> dict[str, float]:
-    """Samples per second of one worker at the default generator config (physics + depth)."""
+def bench_generation(samples: int = 16, seed: int = 0) -> dict[str, float]:
+    """Samples per second of one worker running the generator at its defaults (physics, view check,
+    depth rendering), and the simulated seconds per sample."""
     config = GeneratorConfig()
     sim = ClothSim(config.scene)
     camera = DepthCamera(sim.model, config.scene.camera)
-    rng = np.random.default_rng(seed)
-    settle, done, sim_time = [], 0, 0.0
     start = time.perf_counter()
-    while done < samples:
-        sim.reset()
-        for _ in range(int(rng.integers(config.min_actions, config.max_actions + 1))):
-            settle.append(apply_action(sim, random_action(sim, config, rng), config))
-            camera.render(sim.data)
-            done += 1
-        sim_time += sim.time
+    arrays, _ = generate_shard(sim, camera, config, seed, 0, samples)
     wall = time.perf_counter() - start
-    return {"samples_per_s_per_worker": done / wall, "mean_settle_s": float(np.mean(settle)),
-            "simulated_s_per_sample": sim_time / done, "samples": done}
+    camera.close()
+    done = len(arrays["depth"])
+    return {"samples_per_s_per_worker": done / wall, "simulated_s_per_sample": sim.steps_taken * sim.cloth.timestep / done,
+            "samples": done}
 
 
 def bench_sim(quick: bool = False) -> dict[str, Any]:

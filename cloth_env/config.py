@@ -93,8 +93,10 @@ class CameraConfig:
     """Image height (pixels)."""
     fovy_deg: float = 45.0
     """Vertical field of view (degrees); pixels are square."""
-    position: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    """Camera position in the world frame (m)."""
+    position: tuple[float, float, float] = (0.0, 0.0, 1.4)
+    """Camera position in the world frame (m). At 1.4 m a 45 degree view covers the table top (1.16 m
+    across) and 55 pixels span the flat cloth at 128x128; from 1.0 m, 20 % of generated heaps (tall piles
+    near the workspace edge, seen in perspective) had a vertex outside the image."""
     znear: float = 0.2
     """Near clipping distance (m)."""
     zfar: float = 3.0

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from cloth_env.camera import DepthCamera, describe_camera
+from cloth_env.camera import DepthCamera, describe_camera, in_view
 from cloth_env.config import SceneConfig
 from cloth_env.shard_pool import run_shards
 from cloth_env.sim import ClothSim, SimulationUnstableError
@@ -45,7 +45,10 @@ class GeneratorConfig:
     drag_max: float = 0.25
     """Largest horizontal drag length (direction uniform)."""
     workspace: float = 0.2
-    """Drag targets are clipped to |x|, |y| <= workspace, so the cloth stays in the camera's view."""
+    """Drag targets are clipped to |x|, |y| <= workspace, so the cloth stays near the table centre."""
+    redraws: int = 10
+    """An action whose settled cloth has a vertex outside the camera image is undone and drawn again, up
+    to this many times (then the sequence ends), so every sample shows the whole cloth."""
     speed: float = 0.5
     """Gripper speed while lifting and dragging."""
     settle_max_time: float = 2.0
@@ -100,15 +103,31 @@ def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> 
     return sim.settle(config.settle_max_time, config.settle_speed_tol)
 
 
+def apply_action_in_view(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generator,
+                         camera: dict[str, Any]) -> np.ndarray | None:
+    """Draw and apply random actions until the settled cloth lies wholly inside the image of ``camera``
+    (a `describe_camera` dictionary), undoing each one that does not; return the kept action, or None
+    after ``1 + config.redraws`` failures (the cloth is then back in its state before the call)."""
+    before = sim.snapshot()
+    for _ in range(1 + config.redraws):
+        action = random_action(sim, config, rng)
+        apply_action(sim, action, config)
+        if in_view(sim.vertices(), camera):
+            return action
+        sim.restore(before)
+    return None
+
+
 def generate_shard(sim: ClothSim, camera: DepthCamera, config: GeneratorConfig, seed: int, shard: int,
                    count: int, progress: Any = None) -> tuple[dict[str, np.ndarray], int]:
     """Simulate the ``count`` samples of one shard.
 
     Returns:
-        The shard arrays (see `estimator.dataset`) and the number of sequences dropped because the
-        simulation became unstable (their samples before the failure are kept).
+        The shard arrays (see `estimator.dataset`) and the number of sequences cut short because the
+        simulation became unstable or no action kept the cloth in view (their earlier samples are kept).
     """
     rows: dict[str, list] = {k: [] for k in dataset.SHARD_KEYS}
+    view = camera.describe()
     dropped, j = 0, 0
     while len(rows["depth"]) < count:
         if j >= SEQUENCES_PER_SHARD:
@@ -120,10 +139,11 @@ def generate_shard(sim: ClothSim, camera: DepthCamera, config: GeneratorConfig, 
         for step in range(int(rng.integers(config.min_actions, config.max_actions + 1))):
             if len(rows["depth"]) >= count:
                 break
-            action = random_action(sim, config, rng)
             try:
-                apply_action(sim, action, config)
+                action = apply_action_in_view(sim, config, rng, view)
             except SimulationUnstableError:
+                action = None
+            if action is None:
                 dropped += 1
                 break
             for key, value in (("depth", camera.render(sim.data)), ("vertices", sim.vertices()),

@@ -49,6 +49,8 @@ class ClothSim:
         self._grasp_eq = np.array([[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, grasp_equality_name(g, s))
                                     for s in range(GRASP_SLOTS)] for g in range(NUM_GRIPPERS)])
         self.grasped: list[np.ndarray] = [np.zeros(0, dtype=np.int64) for _ in range(NUM_GRIPPERS)]
+        self.steps_taken = 0
+        """Physics steps simulated since construction (never reset; for benchmarks)."""
         self.reset()
 
     # ------------------------------------------------------------------ state accessors
@@ -83,6 +85,20 @@ class ClothSim:
         self.data.qpos[self._dofs] = (vertices - self._rest_pos).ravel()
         mujoco.mj_forward(self.model, self.data)
 
+    def snapshot(self) -> np.ndarray:
+        """The full integration state (positions, velocities, warm start, grippers), for `restore`."""
+        spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        state = np.empty(mujoco.mj_stateSize(self.model, spec))
+        mujoco.mj_getState(self.model, self.data, state, spec)
+        return state
+
+    def restore(self, state: np.ndarray) -> None:
+        """Return to a `snapshot` taken while no gripper held the cloth (grippers are left open)."""
+        self.release()
+        mujoco.mj_setState(self.model, self.data, state, mujoco.mjtState.mjSTATE_INTEGRATION)
+        self.data.eq_active[self._grasp_eq.ravel()] = 0
+        mujoco.mj_forward(self.model, self.data)
+
     # ------------------------------------------------------------------ actions
     def reset(self) -> None:
         """Flat cloth at rest on the table, grippers parked and open."""
@@ -91,6 +107,7 @@ class ClothSim:
         for g in range(NUM_GRIPPERS):
             self.data.mocap_pos[self._grip_mocap[g]] = (0.0, 0.0, PARK_Z)
         self.grasped = [np.zeros(0, dtype=np.int64) for _ in range(NUM_GRIPPERS)]
+        self._update_noslip()
         mujoco.mj_forward(self.model, self.data)
 
     def vertex_at(self, xy: np.ndarray) -> int:
@@ -137,6 +154,7 @@ class ClothSim:
             self.model.eq_data[eq, 0:3] = v[vid] - centre  # anchor in the gripper frame (no rotation)
             self.data.eq_active[eq] = 1
         self.grasped[gripper] = held
+        self._update_noslip()
         mujoco.mj_forward(self.model, self.data)
         return vertex
 
@@ -147,6 +165,14 @@ class ClothSim:
             self.data.eq_active[self._grasp_eq[g]] = 0
             self.grasped[g] = np.zeros(0, dtype=np.int64)
             self.data.mocap_pos[self._grip_mocap[g]] = (0.0, 0.0, PARK_Z)
+        self._update_noslip()
+
+    def _update_noslip(self) -> None:
+        # Noslip makes friction hard. On a cloth held by a gripper, hard friction against the table or a
+        # lower layer out-pulls the (soft) edge constraints and over-stretches the cloth, so it is only
+        # used while nothing is held, where it stops a resting pile from creeping.
+        held = any(len(g) for g in self.grasped)
+        self.model.opt.noslip_iterations = 0 if held else self.cloth.noslip_iterations
 
     def move(self, targets: dict[int, np.ndarray], speed: float = 0.5, smooth: bool = False) -> float:
         """Move grippers in straight lines to world targets (m), simultaneously; return the time taken (s).
@@ -203,6 +229,7 @@ class ClothSim:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps; raise `SimulationUnstableError` if the state blows up."""
         mujoco.mj_step(self.model, self.data, n)
+        self.steps_taken += n
         self.check_stable()
 
     def check_stable(self) -> None:

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cloth_env.camera import DepthCamera, backproject
+from cloth_env.camera import DepthCamera, backproject, in_view, project
 from cloth_env.config import CameraConfig, SceneConfig
 from cloth_env.sim import ClothSim
 
@@ -23,7 +23,7 @@ def test_flat_cloth_depth_is_the_camera_to_surface_distance(flat):
     surface = camera.position[2] - (sim.vertices()[:, 2].mean() + sim.cloth.radius)
     points = camera.backproject(depth).reshape(128, 128, 3)
     on_cloth = (np.abs(points[..., 0]) < 0.24) & (np.abs(points[..., 1]) < 0.24)
-    assert on_cloth.sum() > 4000
+    assert on_cloth.sum() > 2500  # 53 x 53 pixels from 1.4 m
     assert np.abs(depth[on_cloth] - surface).max() < 0.002
     table = (np.abs(points[..., 0]) > 0.27) | (np.abs(points[..., 1]) > 0.27)
     assert np.abs(depth[table] - camera.position[2]).max() < 0.002
@@ -50,9 +50,22 @@ def test_thesis_resolution_renders():
     depth = camera.render(sim.data)
     camera.close()
     assert depth.shape == (1080, 1080)
-    assert abs(float(depth[540, 540]) - (1.0 - 2 * sim.cloth.radius)) < 0.002
+    assert abs(float(depth[540, 540]) - (scene.camera.position[2] - 2 * sim.cloth.radius)) < 0.002
 
 
 def test_backproject_refuses_a_mismatched_image(flat):
     with pytest.raises(ValueError, match="renders"):
         backproject(np.zeros((10, 10), np.float32), flat[1].describe())
+
+
+def test_project_inverts_backproject_and_in_view_finds_points_outside_the_image(flat):
+    sim, camera = flat
+    description = camera.describe()
+    depth = camera.render(sim.data)
+    points = camera.backproject(depth)
+    v, u = np.mgrid[0:128, 0:128] + 0.5
+    np.testing.assert_allclose(project(points, description), np.stack([u.ravel(), v.ravel()], -1), atol=1e-3)
+    assert in_view(sim.vertices(), description)
+    half_width = description["pos"][2] * 64 / description["fx"]  # the table edge of the image (m)
+    assert not in_view(np.array([[half_width + 0.01, 0.0, 0.0]]), description)
+    assert not in_view(np.array([[0.0, 0.0, 2.0]]), description)  # behind the camera

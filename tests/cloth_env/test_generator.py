@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cloth_env.generator import GeneratorConfig, generate_dataset, generate_shard, random_action
-from cloth_env.camera import DepthCamera
+from cloth_env.camera import DepthCamera, in_view
 from cloth_env.sim import ClothSim
 from cloth_env.stats import dataset_stats, layer_separation
 from estimator.dataset import DatasetError, open_dataset
@@ -45,7 +45,7 @@ def test_same_seed_same_samples_whatever_the_worker_count(reference, tmp_path):
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["num_samples"] == SAMPLES and manifest["grid_n"] == 21
     assert sorted(sum(manifest["splits"].values(), [])) == list(range(SAMPLES))
-    assert manifest["camera"]["width"] == 128 and manifest["camera"]["pos"] == [0.0, 0.0, 1.0]
+    assert manifest["camera"]["width"] == 128 and manifest["camera"]["pos"] == [0.0, 0.0, 1.4]
 
 
 def test_samples_hold_settled_wrinkled_states(reference):
@@ -54,7 +54,9 @@ def test_samples_hold_settled_wrinkled_states(reference):
     assert sample.depth.shape == (128, 128) and sample.depth.dtype == np.float32
     assert sample.vertices.shape == (441, 3) and sample.vertices.dtype == np.float32
     assert np.isfinite(sample.action[0]).all()
-    assert 0.8 < sample.depth.min() < 1.0 and sample.depth.max() <= 1.0 + 1e-6
+    assert 1.2 < sample.depth.min() < 1.4 and sample.depth.max() <= 1.4 + 1e-6
+    camera = json.loads((reference / "manifest.json").read_text())["camera"]
+    assert all(in_view(data[i].vertices, camera) for i in range(len(data)))
     assert max(float(data[i].vertices[:, 2].max()) for i in range(len(data))) > 0.014
     stats = dataset_stats(data)
     assert stats["samples"] == SAMPLES and stats["min_vertex_z_m"] > -0.004

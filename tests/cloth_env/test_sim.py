@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from cloth_env.config import ClothConfig
+from cloth_env.generator import GeneratorConfig, apply_action, random_action
 from cloth_env.sim import ClothSim, SimulationUnstableError
 
 
@@ -95,3 +96,34 @@ def test_bad_arguments_are_refused():
         sim.grasp(2, (0, 0))
     with pytest.raises(ValueError, match="shape"):
         sim.set_state(np.zeros((3, 3)))
+
+
+def test_dragging_cloth_over_the_table_and_itself_stays_within_10_percent():
+    # A random generator action that stretched edges by 15 % while noslip's hard friction held the part of
+    # the cloth lying on the table against the drag (noslip is now off while a gripper holds the cloth).
+    sim = ClothSim()
+    rng = np.random.default_rng([5, 9])
+    rng.integers(1, 5)
+    config = GeneratorConfig()
+    action = random_action(sim, config, rng)
+    start = sim.vertices()[sim.grasp(0, action[0, :2])]
+    assert sim.model.opt.noslip_iterations == 0
+    sim.move({0: (*start[:2], action[0, 2])}, config.speed)
+    sim.move({0: (*(start[:2] + action[0, 3:5]), action[0, 2])}, config.speed)
+    sim.hold(0.3)
+    assert sim.edge_stretch().max() < 1.10
+    sim.release()
+    assert sim.model.opt.noslip_iterations == sim.cloth.noslip_iterations
+
+
+def test_restore_returns_to_a_snapshot_exactly():
+    sim = ClothSim()
+    config = GeneratorConfig(max_actions=1, lift_max=0.1)
+    before, state = sim.vertices(), sim.snapshot()
+    action = np.array([[0.1, 0.1, 0.1, 0.05, 0.0], [np.nan] * 5], dtype=np.float32)
+    apply_action(sim, action, config)
+    first = sim.vertices()
+    sim.restore(state)
+    np.testing.assert_array_equal(sim.vertices(), before)
+    apply_action(sim, action, config)
+    np.testing.assert_array_equal(sim.vertices(), first)
