@@ -6,7 +6,9 @@ from typing import Any
 
 import numpy as np
 
+from cloth_env.camera import in_view
 from estimator.dataset import ClothDataset
+from estimator.template import TemplateGraph
 
 
 def layer_separation(vertices: np.ndarray, grid_n: int, spacing: float) -> np.ndarray:
@@ -36,13 +38,21 @@ def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[st
         table; ``overlap_pairs``: overlapping vertex pairs of different layers (see `layer_separation`);
         ``share_pairs_closer_than_radius``: of those, the share closer than one flex radius
         (interpenetration: separated layers are about two radii apart); ``min_vertex_z_m`` and
-        height percentiles.
+        height percentiles; ``share_in_view``: share of samples whose vertices all project inside the
+        image; ``max_edge_stretch_percentiles_50_90_100``: of each sample's longest mesh edge over its
+        rest length.
     """
     n, radius = data.grid_n, float(data.manifest["cloth_radius"])
     spacing = float(data.manifest["cloth_side"]) / (n - 1)
-    heights, gaps, lowest = [], [], np.inf
+    template = TemplateGraph(n, float(data.manifest["cloth_side"]))
+    senders, receivers = template.edges
+    rest = np.linalg.norm(template.vertices[senders] - template.vertices[receivers], axis=1)
+    camera = data.manifest.get("camera")
+    heights, gaps, lowest, stretch, visible = [], [], np.inf, [], []
     for i in range(len(data)):
         v = data[i].vertices
+        stretch.append(float((np.linalg.norm(v[senders] - v[receivers], axis=1) / rest).max()))
+        visible.append(camera is None or in_view(v, camera))
         heights.append(float(v[:, 2].max()))
         lowest = min(lowest, float(v[:, 2].min()))
         gaps.append(layer_separation(v, n, spacing))
@@ -57,4 +67,6 @@ def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[st
         "share_samples_with_overlap": float(np.mean([len(g) > 0 for g in gaps])),
         "share_pairs_closer_than_radius": float(np.mean(gaps_all < radius)) if len(gaps_all) else 0.0,
         "median_layer_gap_m": float(np.median(gaps_all)) if len(gaps_all) else None,
+        "share_in_view": float(np.mean(visible)),
+        "max_edge_stretch_percentiles_50_90_100": np.percentile(stretch, [50, 90, 100]).round(4).tolist(),
     }

@@ -109,6 +109,34 @@ def check_compatible(config: ModelConfig, *, grid_n: int | None = None,
                               "and camera), or generate data / configure the environment to match it.")
 
 
+CAMERA_KEYS = ("width", "height", "fovy_deg", "pos")
+
+
+def check_camera(doc: dict[str, Any], camera: dict[str, Any] | None, source: str = "the checkpoint",
+                 target: str = "the data") -> None:
+    """Raise `CheckpointError` if the camera a checkpoint was trained with (``doc["training"]["camera"]``,
+    a `cloth_env.camera.describe_camera` dictionary) differs from ``camera``: depth from another height or
+    field of view puts the cloth at other pixels and depths, and the estimate would be silently wrong.
+    Checkpoints that record no camera, or a ``camera`` of None, pass."""
+    trained = (doc.get("training") or {}).get("camera")
+    if trained is None or camera is None:
+        return
+    differs = [f"{k} {trained.get(k)} vs {camera.get(k)}" for k in CAMERA_KEYS
+               if not _same_values(trained.get(k), camera.get(k))]
+    if differs:
+        raise CheckpointError(f"{source} was trained on depth from another camera than {target} "
+                              f"({', '.join(differs)}): retrain it on data from this camera, or set the "
+                              "camera (cloth_env.config.CameraConfig) to the one it was trained with")
+
+
+def _same_values(a: Any, b: Any) -> bool:
+    if a is None or b is None:
+        return a is b
+    a, b = [float(v) for v in (a if isinstance(a, (list, tuple)) else [a])], \
+        [float(v) for v in (b if isinstance(b, (list, tuple)) else [b])]
+    return len(a) == len(b) and all(math.isclose(x, y, abs_tol=1e-6) for x, y in zip(a, b))
+
+
 def load_checkpoint(path: str | os.PathLike, *, grid_n: int | None = None,
                     image_size: tuple[int, int] | None = None, cloth_side: float | None = None,
                     cloth_z0: float | None = None) -> tuple[EstimatorModel, dict[str, Any]]:

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from estimator.checkpoint import check_camera
 from estimator.dataset import open_dataset
 from estimator.inference import ClothStateEstimator, predict_batched
 from estimator.metrics import summary
@@ -43,6 +44,8 @@ def open_for_data(checkpoint: str | os.PathLike, manifest: dict[str, Any], depth
     est = ClothStateEstimator.from_checkpoint(checkpoint)
     est.check_compatible(grid_n=int(manifest["grid_n"]), image_size=tuple(depth.shape[1:]),
                          cloth_side=manifest.get("cloth_side"), target=f"dataset {data_dir}")
+    check_camera(est.info, manifest.get("camera"), source=f"checkpoint {checkpoint}",
+                 target=f"dataset {data_dir}")
     return est
 
 

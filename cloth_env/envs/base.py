@@ -28,7 +28,7 @@ from typing import Any, Iterator
 import gymnasium as gym
 import numpy as np
 
-from cloth_env.camera import DepthCamera
+from cloth_env.camera import DepthCamera, describe_camera
 from cloth_env.config import CameraConfig, ClothConfig, SceneConfig
 from cloth_env.envs.estimator_adapter import EstimatorAdapter
 from cloth_env.envs.start_states import StartStates
@@ -130,7 +130,8 @@ class ClothEnv(gym.Env):
         low, high = self.layout.bounds()
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.estimator = (EstimatorAdapter(checkpoint, cloth.grid_n, (cam.height, cam.width), cloth.side,
-                                           torch_threads) if obs_mode == "mesh_estimated" else None)
+                                           torch_threads, describe_camera(cam))
+                          if obs_mode == "mesh_estimated" else None)
         generator = replace(start_generator or GeneratorConfig(), scene=self.scene)
         self.start_states = StartStates(start_states, generator, start_pool_size, start_pool_seed, cloth.num_vertices)
         self.start_yaw = bool(start_yaw)

@@ -25,6 +25,8 @@ class EstimatorAdapter:
         cloth_side: the environment's cloth side (m).
         torch_threads: torch intra-op threads, set when the weights load (process-wide); None keeps
             torch's setting. One thread per environment process is fastest on a shared CPU.
+        camera: the environment's `cloth_env.camera.describe_camera` dictionary, checked against the
+            camera the checkpoint was trained with (when it records one).
 
     Raises:
         FileNotFoundError: the default checkpoint is not shipped yet.
@@ -32,8 +34,8 @@ class EstimatorAdapter:
     """
 
     def __init__(self, checkpoint: str | os.PathLike | None, grid_n: int, image_size: tuple[int, int],
-                 cloth_side: float, torch_threads: int | None = 1):
-        from estimator.checkpoint import check_compatible, checkpoint_paths, read_checkpoint_config
+                 cloth_side: float, torch_threads: int | None = 1, camera: dict[str, Any] | None = None):
+        from estimator.checkpoint import check_camera, check_compatible, checkpoint_paths, read_checkpoint_config
         from estimator.inference import DEFAULT_CHECKPOINT
 
         self.checkpoint = None if checkpoint is None else Path(checkpoint)
@@ -43,9 +45,10 @@ class EstimatorAdapter:
                 f"obs_mode='mesh_estimated' needs an estimator checkpoint, and the shipped one ({weights} + "
                 f"{meta.name}) is missing: pass checkpoint='PATH.safetensors' (from `clothlift train`), or use "
                 "obs_mode='mesh_true' or 'depth'")
-        config, _ = read_checkpoint_config(weights)
+        config, doc = read_checkpoint_config(weights)
         check_compatible(config, grid_n=grid_n, image_size=image_size, cloth_side=cloth_side,
                          source=f"estimator checkpoint {meta}", target="the environment")
+        check_camera(doc, camera, source=f"estimator checkpoint {meta}", target="the environment")
         self.weights = weights
         self.grid_n, self.image_size, self.cloth_side = grid_n, tuple(image_size), cloth_side
         self.torch_threads = torch_threads

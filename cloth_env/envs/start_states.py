@@ -1,8 +1,8 @@
 """Start states of the cloth tasks: crumpled cloths from the random pick-lift-drag-release generator.
 
 Every `cloth_env.envs.base.ClothEnv` starts an episode from a settled, crumpled cloth made by
-`cloth_env.generator.random_action` / `apply_action` (1 to 4 actions from the flat cloth, as in the
-dataset). Generating one costs several simulated seconds (about 5 to 10 s of wall time on one core), so
+`cloth_env.generator.apply_action_in_view` (1 to 4 actions from the flat cloth, each kept in the
+camera's view, as in the dataset). Generating one costs several simulated seconds (about 5 to 10 s of wall time on one core), so
 by default the states come from a *pool* that is generated on first use and cached on disk. The
 ``start_states`` argument of the environments chooses the source:
 
@@ -10,7 +10,7 @@ by default the states come from a *pool* that is generated on first use and cach
   ``(pool_seed, i)``, generated the first time an episode draws it and stored as
   ``<cache>/start_states/<key>/state_<i>.npy`` (float32 ``(V, 3)`` metres). ``<cache>`` is
   ``$CLOTHLIFT_CACHE_DIR``, else ``$XDG_CACHE_HOME/clothlift``, else ``~/.cache/clothlift``; ``<key>`` hashes
-  the cloth and generator configuration and the pool seed, so another configuration never reads these
+  the cloth, camera and generator configuration and the pool seed, so another configuration never reads these
   states. A state is the same whether it is read or generated (the environment always places the cloth
   at the stored float32 positions, at rest), so caching never changes an episode. Files are written
   atomically, so parallel workers can share one cache. Fill it ahead of time with
@@ -33,11 +33,12 @@ from pathlib import Path
 import numpy as np
 
 from cloth_env.config import SceneConfig
-from cloth_env.generator import GeneratorConfig, apply_action, random_action
+from cloth_env.camera import describe_camera
+from cloth_env.generator import GeneratorConfig, apply_action_in_view
 from cloth_env.sim import ClothSim, SimulationUnstableError
 
 SOURCES = ("cache", "generate")
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 GENERATION_TRIES = 5
 """Sequences tried (with derived seeds) before a start state is given up as unstable."""
 
@@ -57,12 +58,14 @@ def generate_start_state(sim: ClothSim, config: GeneratorConfig, seed: list[int]
     A sequence that makes the simulation unstable is replaced by the one seeded ``(*seed, try)``.
     """
     base = list(np.atleast_1d(seed).astype(np.int64).tolist())
+    view = describe_camera(config.scene.camera)
     for attempt in range(GENERATION_TRIES):
         rng = np.random.default_rng(base + [attempt])
         sim.reset()
         try:
             for _ in range(int(rng.integers(config.min_actions, config.max_actions + 1))):
-                apply_action(sim, random_action(sim, config, rng), config)
+                if apply_action_in_view(sim, config, rng, view) is None:
+                    break  # no action kept the cloth in view: keep the state before it
         except SimulationUnstableError:
             continue
         return sim.vertices()
@@ -125,7 +128,8 @@ class StartStates:
         """The cache directory of this pool (``"cache"`` source)."""
         cloth = asdict(self.generator.scene.cloth)
         gen = {k: v for k, v in asdict(self.generator).items() if k not in ("scene", "shard_size", "split_fractions")}
-        key_doc = {"version": CACHE_VERSION, "cloth": cloth, "generator": gen, "pool_seed": self.pool_seed}
+        key_doc = {"version": CACHE_VERSION, "cloth": cloth, "camera": asdict(self.generator.scene.camera),
+                   "generator": gen, "pool_seed": self.pool_seed}
         key = hashlib.blake2b(json.dumps(key_doc, sort_keys=True).encode(), digest_size=8).hexdigest()
         return cache_root() / "start_states" / key
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cloth_env.generator import GeneratorConfig, generate_dataset, generate_shard, random_action
-from cloth_env.camera import DepthCamera, in_view
+from cloth_env.camera import DepthCamera
 from cloth_env.sim import ClothSim
 from cloth_env.stats import dataset_stats, layer_separation
 from estimator.dataset import DatasetError, open_dataset
@@ -55,11 +55,10 @@ def test_samples_hold_settled_wrinkled_states(reference):
     assert sample.vertices.shape == (441, 3) and sample.vertices.dtype == np.float32
     assert np.isfinite(sample.action[0]).all()
     assert 1.2 < sample.depth.min() < 1.4 and sample.depth.max() <= 1.4 + 1e-6
-    camera = json.loads((reference / "manifest.json").read_text())["camera"]
-    assert all(in_view(data[i].vertices, camera) for i in range(len(data)))
     assert max(float(data[i].vertices[:, 2].max()) for i in range(len(data))) > 0.014
     stats = dataset_stats(data)
     assert stats["samples"] == SAMPLES and stats["min_vertex_z_m"] > -0.004
+    assert stats["share_in_view"] == 1.0 and 1.0 < stats["max_edge_stretch_percentiles_50_90_100"][2] < 1.10
 
 
 def test_different_seeds_differ():

@@ -3,7 +3,7 @@ import json
 import pytest
 import torch
 
-from estimator.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from estimator.checkpoint import CheckpointError, check_camera, load_checkpoint, save_checkpoint
 from estimator.inference import ClothStateEstimator
 from estimator.model import build_model, preset_config
 
@@ -57,3 +57,16 @@ def test_mismatched_or_corrupt_files_are_refused(tmp_path):
     meta.unlink()
     with pytest.raises(CheckpointError, match="not found"):
         load_checkpoint(path)
+
+
+def test_depth_from_another_camera_is_refused():
+    from cloth_env.camera import describe_camera
+    from cloth_env.config import CameraConfig
+
+    trained = {"training": {"camera": describe_camera(CameraConfig())}}
+    check_camera(trained, describe_camera(CameraConfig()))
+    check_camera({"training": {}}, describe_camera(CameraConfig(position=(0.0, 0.0, 1.0))))  # nothing recorded
+    with pytest.raises(CheckpointError, match=r"another camera .*pos \[0.0, 0.0, 1.4\] vs \[0.0, 0.0, 1.0\]"):
+        check_camera(trained, describe_camera(CameraConfig(position=(0.0, 0.0, 1.0))))
+    with pytest.raises(CheckpointError, match="fovy_deg 45.0 vs 60.0"):
+        check_camera(trained, describe_camera(CameraConfig(fovy_deg=60.0)))
