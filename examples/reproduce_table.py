@@ -38,6 +38,7 @@ def main() -> None:
     parser.add_argument("--lr-final", type=float, default=5e-5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--bf16", action="store_true", help="bfloat16 autocast while training (AMX CPUs)")
     args = parser.parse_args()
     out = Path(args.out)
     data = Path(args.data) if args.data else out / "data"
@@ -47,7 +48,7 @@ def main() -> None:
     for name, (model, cutout) in RUNS.items():
         run = out / name
         config = TrainConfig(data=str(data), out=str(run), model=model, epochs=args.epochs, lr=args.lr,
-                             lr_final=args.lr_final, cutout_prob=cutout, seed=args.seed, threads=args.threads,
+                             lr_final=args.lr_final, cutout_prob=cutout, seed=args.seed, threads=args.threads, bf16=args.bf16,
                              resume=(run / "train_state.pt").exists())
         checkpoint = train(config)
         results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",)),
