@@ -51,9 +51,12 @@ class ClothConfig:
     solver_iterations: int = 30
     """Newton solver iterations cap per step (it converges in about 5)."""
     noslip_iterations: int = 5
-    """MuJoCo noslip iterations: without them soft friction lets a folded cloth creep for seconds."""
-    table_half_size: float = 0.6
-    """Half side of the square table top (m)."""
+    """MuJoCo noslip iterations while no gripper holds the cloth: without them soft friction lets a folded
+    cloth creep for seconds. Off while the cloth is held (see `ClothSim`), where their hard friction would
+    pull against the edge constraints and over-stretch the cloth."""
+    table_half_size: float = 1.0
+    """Half side of the square table top (m), as rendered (the plane collides everywhere). Wide enough
+    that every pixel of the default camera, and of wider render views, sees the table."""
     grasp_radius: float = 0.03
     """Horizontal radius (m) around a pick point in which the top-most vertex is grasped."""
     max_speed: float = 10.0

@@ -133,7 +133,7 @@ def test_render_modes(small_kwargs, render_mode):
     if render_mode == "rgb_array":
         assert frame.shape == (40, 48, 3) and frame.dtype == np.uint8 and frame.std() > 0
     else:
-        assert frame.shape == (40, 48) and frame.dtype == np.float32 and 0.2 < frame.min() < frame.max() <= 1.0 + 1e-5
+        assert frame.shape == (40, 48) and frame.dtype == np.float32 and 0.2 < frame.min() < frame.max() <= 1.4 + 1e-5
     env.close()
 
 

@@ -1,0 +1,45 @@
+"""The checkpoints shipped in assets/ fit the default scene and estimate freshly simulated cloths."""
+
+import numpy as np
+import pytest
+
+from cloth_env.camera import DepthCamera, describe_camera
+from cloth_env.config import SceneConfig
+from cloth_env.generator import GeneratorConfig, apply_action_in_view
+from cloth_env.sim import ClothSim
+from estimator.checkpoint import check_camera
+from estimator.inference import DEFAULT_CHECKPOINT, ClothStateEstimator
+from estimator.metrics import mve_cm
+
+SHIPPED = [DEFAULT_CHECKPOINT, DEFAULT_CHECKPOINT.with_name("estimator_mlp.safetensors")]
+
+
+@pytest.fixture(scope="module")
+def fresh_samples():
+    """Three default-generator samples (seeded, not in any training set): depth (3, H, W), vertices (3, V, 3)."""
+    scene = SceneConfig()
+    sim = ClothSim(scene)
+    camera = DepthCamera(sim.model, scene.camera)
+    depth, vertices = [], []
+    for seed in range(3):
+        sim.reset()
+        rng = np.random.default_rng([99, seed])
+        for _ in range(2):
+            assert apply_action_in_view(sim, GeneratorConfig(), rng, camera.describe()) is not None
+        depth.append(camera.render(sim.data))
+        vertices.append(sim.vertices())
+    camera.close()
+    return np.stack(depth), np.stack(vertices)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])
+def test_shipped_checkpoint_fits_the_default_scene(path, fresh_samples):
+    est = ClothStateEstimator.from_checkpoint(path)
+    scene = SceneConfig()
+    est.check_compatible(grid_n=scene.cloth.grid_n, image_size=(scene.camera.height, scene.camera.width),
+                         cloth_side=scene.cloth.side)
+    check_camera(est.info, describe_camera(scene.camera))
+    assert est.info["training"]["camera"] is not None
+    depth, vertices = fresh_samples
+    # Test-split mean 6.7 cm (GAT) / 6.9 cm (MLP); predicting the mean training shape gives 18.4 cm.
+    assert mve_cm(est.predict(depth), vertices) < 11.0  # 4.4 cm (GAT) and 4.7 cm (MLP) when written
