@@ -54,8 +54,8 @@ def bench_generation(samples: int = 16, seed: int = 0) -> dict[str, float]:
     wall = time.perf_counter() - start
     camera.close()
     done = len(arrays["depth"])
-    return {"samples_per_s_per_worker": done / wall, "simulated_s_per_sample": sim.steps_taken * sim.cloth.timestep / done,
-            "samples": done}
+    simulated = sim.steps_taken * sim.cloth.timestep
+    return {"samples_per_s_per_worker": done / wall, "simulated_s_per_sample": simulated / done, "samples": done}
 
 
 def bench_sim(quick: bool = False) -> dict[str, Any]:

@@ -5,7 +5,9 @@ with cutout, the MLP baseline with cutout and the GAT without cutout (same data,
 seed), evaluates all three on the test split (unoccluded and under 10/25/40 % occlusion) and writes
 ``OUT/table.md`` and ``OUT/table.json``. Every step resumes when rerun with the same arguments.
 
-    python examples/reproduce_table.py --out runs/table --samples 750 --epochs 8 --lr 5e-4 --lr-final 5e-5
+    python examples/reproduce_table.py --out runs/table --samples 1600 --epochs 24 --lr 5e-4 --lr-final 5e-5 --bf16
+
+(the README's table: 30 min of generation with 2 workers, then about 80 min of training on 2 cores.)
 """
 
 from __future__ import annotations
@@ -31,9 +33,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="runs/table")
     parser.add_argument("--data", help="existing dataset directory (skips generation)")
-    parser.add_argument("--samples", type=int, default=750)
+    parser.add_argument("--samples", type=int, default=1600)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--epochs", type=int, default=8)
+    parser.add_argument("--epochs", type=int, default=24)
     parser.add_argument("--lr", type=float, default=5e-4)
     parser.add_argument("--lr-final", type=float, default=5e-5)
     parser.add_argument("--seed", type=int, default=0)
@@ -48,8 +50,8 @@ def main() -> None:
     for name, (model, cutout) in RUNS.items():
         run = out / name
         config = TrainConfig(data=str(data), out=str(run), model=model, epochs=args.epochs, lr=args.lr,
-                             lr_final=args.lr_final, cutout_prob=cutout, seed=args.seed, threads=args.threads, bf16=args.bf16,
-                             resume=(run / "train_state.pt").exists())
+                             lr_final=args.lr_final, cutout_prob=cutout, seed=args.seed, threads=args.threads,
+                             bf16=args.bf16, resume=(run / "train_state.pt").exists())
         checkpoint = train(config)
         results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",)),
                          "test": evaluate(checkpoint, data, "test")}
