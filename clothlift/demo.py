@@ -5,6 +5,7 @@ write its frames."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +20,9 @@ def run_demo(out: str | Path, samples: int = 4, seed: int = 0) -> list[Path]:
     from estimator.inference import ClothStateEstimator
 
     out = Path(out)
+    # The demo's samples are scratch output: made anew each run, so a demo from an older clothlift
+    # (another generator config) in the same directory never blocks this one.
+    shutil.rmtree(out / "data", ignore_errors=True)
     generate_dataset(out / "data", samples, GeneratorConfig(), seed=seed, workers=1)
     data = open_dataset(out / "data")
     depth, vertices = data.arrays()
