@@ -20,6 +20,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
@@ -130,11 +131,11 @@ def check_camera(doc: dict[str, Any], camera: dict[str, Any] | None, source: str
 
 
 def _same_values(a: Any, b: Any) -> bool:
+    """Whether two numbers or number lists (a camera field) are equal to 1e-6; None equals only None."""
     if a is None or b is None:
         return a is b
-    a, b = [float(v) for v in (a if isinstance(a, (list, tuple)) else [a])], \
-        [float(v) for v in (b if isinstance(b, (list, tuple)) else [b])]
-    return len(a) == len(b) and all(math.isclose(x, y, abs_tol=1e-6) for x, y in zip(a, b))
+    a, b = np.atleast_1d(np.asarray(a, dtype=np.float64)), np.atleast_1d(np.asarray(b, dtype=np.float64))
+    return a.shape == b.shape and bool(np.allclose(a, b, rtol=0.0, atol=1e-6))
 
 
 def load_checkpoint(path: str | os.PathLike, *, grid_n: int | None = None,

@@ -4,8 +4,7 @@ Every `cloth_env.envs.base.ClothEnv` starts an episode from a settled, crumpled 
 `cloth_env.generator.apply_action_in_view` (1 to 4 actions from the flat cloth, each kept in the
 camera's view, as in the dataset). Generating one costs several simulated seconds (about 5 to 10 s of
 wall time on one core), so by default the states come from a *pool* that is generated on first use and
-cached on disk. The
-``start_states`` argument of the environments chooses the source:
+cached on disk. The ``start_states`` argument of the environments chooses the source:
 
 - ``"cache"`` (default): a pool of ``pool_size`` states; state ``i`` is the generator sequence seeded by
   ``(pool_seed, i)``, generated the first time an episode draws it and stored as
