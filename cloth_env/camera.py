@@ -36,7 +36,9 @@ class DepthCamera:
             raise RenderBackendError(
                 f"MuJoCo could not open an offscreen OpenGL context ({type(err).__name__}: {err}). Install "
                 f"Mesa's software renderers with `apt-get install -y {DEBIAN_PACKAGES}` and use "
-                "MUJOCO_GL=egl (default) or MUJOCO_GL=osmesa.") from err
+                "MUJOCO_GL=egl (default) or MUJOCO_GL=osmesa. If `mujoco` was imported before `cloth_env`, "
+                "MUJOCO_GL was read before clothlift could choose it: set it in the environment or import "
+                "cloth_env.scene first.") from err
         self._options = mujoco.MjvOption()
         self._description = describe_camera(config)
         d = self._description

@@ -36,6 +36,17 @@ class CheckpointError(ValueError):
     """A checkpoint is missing, corrupt, from another version, or does not fit the data or environment."""
 
 
+AS_GENERATED, CANONICAL = "as_generated", "canonical"
+"""Vertex labellings a checkpoint can predict in (its JSON's ``training.labels``): the dataset's own order,
+or relabelled by the grid symmetry closest to the flat template (`estimator.template.canonical_labels`)."""
+
+
+def label_convention(doc: dict[str, Any]) -> str:
+    """The vertex labelling of a checkpoint's predictions: `AS_GENERATED` (also for older checkpoints) or
+    `CANONICAL`."""
+    return doc.get("training", {}).get("labels", AS_GENERATED)
+
+
 def checkpoint_paths(path: str | os.PathLike) -> tuple[Path, Path]:
     """``(weights, json)`` paths of a checkpoint given either file or their common stem."""
     path = Path(path)

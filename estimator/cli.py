@@ -33,7 +33,8 @@ def _train(args: argparse.Namespace) -> int:
              "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
              "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads}
     config = TrainConfig(data=args.data, out=args.out, model=args.model, preset=args.preset,
-                         model_overrides=overrides, bf16=args.bf16, resume=args.resume,
+                         model_overrides=overrides, bf16=args.bf16, canonical_labels=args.canonical_labels,
+                         resume=args.resume,
                          progress=not args.no_progress, **{k: v for k, v in given.items() if v is not None})
     path = train(config)
     print(path)
@@ -88,6 +89,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--cutout-size", type=float, nargs=2, metavar=("MIN", "MAX"),
                    help="cutout rectangle side range, fractions of the image side [0.1 0.3]")
     p.add_argument("--max-samples", type=int, help="use only this many training samples [all]")
+    p.add_argument("--canonical-labels", action="store_true",
+                   help="relabel targets by the grid symmetry closest to the flat template (TRTM)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (faster on CPUs with AMX)")
     p.add_argument("--device", help="torch device, e.g. cpu or cuda [cpu]")
     p.add_argument("--threads", type=int, help="torch CPU threads; 1 if another job shares a 2-core CPU [all]")

@@ -66,7 +66,8 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     Args:
         checkpoint: ``<stem>.safetensors`` / ``.json`` / ``<stem>``.
         data_dir: dataset directory; its template and image size must match the checkpoint.
-        split: ``"train"``, ``"val"`` or ``"test"``.
+        split: ``"train"``, ``"val"`` or ``"test"``. The truth is compared in the checkpoint's vertex
+            labelling (`ClothStateEstimator.labels`); ``mve_sym_cm`` does not depend on it.
         levels: occluded fractions of the cloth's image area.
         shapes: occluder shapes, ``"rect"`` and/or ``"blob"``.
         seed: occlusion seed.
@@ -75,16 +76,17 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         device: torch device.
 
     Returns:
-        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "num_samples": N, ..., "occlusion": {shape: {"10":
+        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "labels": ..., "num_samples": N, ..., "occlusion": {shape: {"10":
         {"l1", "mve_cm", "mve_sym_cm", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded.
     """
     t0 = time.perf_counter()
     depth, vertices, manifest = load_split(data_dir, split, max_samples)
     est = open_for_data(checkpoint, manifest, depth, data_dir).to(device)
+    vertices = est.in_labelling(vertices)
     far = manifest.get("camera", {}).get("far")
     clean = summary(predict_batched(est.model, depth, batch_size, device), vertices)
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
-                              "split": split, "num_samples": int(len(depth)), **clean, "occlusion": {}}
+                              "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean, "occlusion": {}}
     for shape in shapes:
         result["occlusion"][shape] = {}
         for fraction in levels:

@@ -38,6 +38,7 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
     pick = np.sort(rng.choice(len(depth_all), size=min(num_samples, len(depth_all)), replace=False))
     depth, truth = depth_all[pick], truth_all[pick]
     est = open_for_data(checkpoint, manifest, depth, data_dir)
+    truth = est.in_labelling(truth)
     pred = predict_batched(est.model, depth)
     err = per_sample_mve(pred, truth) * 100
     n, k = est.grid_n, len(depth)
@@ -56,6 +57,9 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
 
     if baseline is not None:
         base = open_for_data(baseline, manifest, depth, data_dir)
+        if base.labels != est.labels:
+            raise ValueError(f"{checkpoint} predicts {est.labels} vertex labels but {baseline} predicts "
+                             f"{base.labels}: compare models trained with the same --canonical-labels setting")
         models = [(est.config.arch.upper(), pred, "tab:blue"), (base.config.arch.upper(),
                                                                 predict_batched(base.model, depth), "tab:red")]
         fig = plt.figure(figsize=(9, 3 * k))

@@ -9,8 +9,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from estimator.checkpoint import check_compatible, checkpoint_paths, load_checkpoint
+from estimator.checkpoint import CANONICAL, check_compatible, checkpoint_paths, label_convention, load_checkpoint
 from estimator.model import EstimatorModel, ModelConfig
+from estimator.template import canonical_labels
 
 ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets"
 DEFAULT_CHECKPOINT = ASSETS_DIR / "estimator_gat.safetensors"
@@ -46,6 +47,19 @@ class ClothStateEstimator:
     def __init__(self, model: EstimatorModel, info: dict[str, Any] | None = None):
         self.model = model.eval()
         self.info = info or {}
+
+    @property
+    def labels(self) -> str:
+        """The vertex labelling of the predictions: ``"as_generated"`` (the simulator's order) or
+        ``"canonical"`` (relabelled by the grid symmetry closest to the flat template; the centre vertex
+        is the same in both)."""
+        return label_convention(self.info)
+
+    def in_labelling(self, vertices: np.ndarray) -> np.ndarray:
+        """Ground-truth ``(N, V, 3)`` metres (simulator order) relabelled the way this model predicts."""
+        if self.labels == CANONICAL:
+            return canonical_labels(vertices, self.model.template.vertices)
+        return vertices
 
     @classmethod
     def from_checkpoint(cls, path: str | os.PathLike, *, grid_n: int | None = None,

@@ -68,6 +68,36 @@ def grid_symmetries(n: int) -> np.ndarray:
     return np.stack(perms)
 
 
+def canonical_labels(vertices: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """Relabel each mesh by the grid symmetry that brings it closest to the flat template.
+
+    A square cloth's depth image does not say which corner is vertex 0: the 8 relabellings of a mesh by the
+    grid's symmetries (`grid_symmetries`) are all the same cloth. Training on raw labels asks the network to
+    guess among them; relabelling every target by the symmetry with the least squared distance to the
+    template (the published TRTM code does this over the 4 rotations) makes the choice a function of the
+    shape, which the image shows.
+
+    Args:
+        vertices: ``(N, V, 3)`` or ``(V, 3)`` positions in metres, ``V = n * n``.
+        template: ``(V, 3)`` flat template positions in metres (centred on the origin in x and y, so a
+            translation of the mesh does not change the choice).
+
+    Returns:
+        The relabelled positions, same shape and dtype as ``vertices`` (a new array).
+    """
+    v = np.asarray(vertices)
+    single = v.ndim == 2
+    batch = v[None] if single else v
+    n = int(round(np.sqrt(template.shape[0])))
+    if batch.ndim != 3 or batch.shape[1:] != template.shape or n * n != template.shape[0]:
+        raise ValueError(f"vertices must have shape (N, {template.shape[0]}, 3) for a square grid, got {v.shape}")
+    perms = grid_symmetries(n)                                                    # (8, V)
+    # |v[p] - t|^2 = |v|^2 + |t|^2 - 2 <v[p], t>: the closest relabelling has the largest inner product
+    scores = np.stack([np.einsum("bvc,vc->b", batch[:, p], template) for p in perms], axis=1)  # (N, 8)
+    out = np.take_along_axis(batch, perms[scores.argmax(axis=1)][:, :, None], axis=1)
+    return out[0] if single else out
+
+
 class TemplateGraph:
     """The flat template mesh of an ``n x n`` cloth grid.
 

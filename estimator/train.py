@@ -34,12 +34,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from estimator.checkpoint import checkpoint_paths, save_checkpoint
+from estimator.checkpoint import AS_GENERATED, CANONICAL, checkpoint_paths, save_checkpoint
 from estimator.dataset import ClothDataset, DatasetError, open_dataset
 from estimator.inference import predict_batched
 from estimator.metrics import l1_loss, summary
 from estimator.model import EstimatorModel, ModelConfig, build_model, preset_config
 from estimator.occlusion import cutout
+from estimator.template import TemplateGraph, canonical_labels
 
 STATE_NAME, CONFIG_NAME, METRICS_NAME = "train_state.pt", "train_config.json", "metrics.csv"
 METRIC_COLUMNS = ("epoch", "lr", "train_l1", "val_l1", "val_mve_cm", "val_mve_sym_cm", "epoch_seconds",
@@ -80,6 +81,9 @@ class TrainConfig:
     """Maximum rectangles per image (each image draws 1 to this many)."""
     cutout_size: tuple[float, float] = (0.1, 0.3)
     """Range of a rectangle's side, as a fraction of the image side."""
+    canonical_labels: bool = False
+    """Relabel every training and validation target by the grid symmetry closest to the flat template
+    (`estimator.template.canonical_labels`); the checkpoint records it as ``training.labels``."""
     max_train_samples: int | None = None
     """Use only the first this many training samples (quick runs); None: all."""
     max_val_samples: int | None = None
@@ -261,6 +265,10 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
         raise DatasetError(f"{config.data}: vertices have V={vertices.shape[1]} but grid_n={manifest['grid_n']}")
     val_depth, val_vertices = _arrays(open_dataset(config.data, "val"), config.max_val_samples)
     model_config = model_config_for(config, manifest, depth)
+    if config.canonical_labels:
+        template = TemplateGraph(model_config.grid_n, model_config.cloth_side, model_config.cloth_z0).vertices
+        vertices = canonical_labels(vertices, template)
+        val_vertices = canonical_labels(val_vertices, template) if len(val_vertices) else val_vertices
     torch.manual_seed(config.seed)
     model = build_model(model_config).to(config.device)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
@@ -288,7 +296,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
         history.append(row)
         info = {"data": str(Path(config.data).resolve()), "dataset_seed": manifest.get("seed"),
                 "camera": manifest.get("camera"),
-                "train_samples": len(depth), "val_samples": len(val_depth), "epoch": epoch + 1,
+                "labels": CANONICAL if config.canonical_labels else AS_GENERATED, "train_samples": len(depth), "val_samples": len(val_depth), "epoch": epoch + 1,
                 "epochs": config.epochs, "wall_time_s": wall, "machine": machine_info(config.device),
                 "train_config": config.to_dict(), "val": val, "train_l1_augmented": train_l1}
         save_checkpoint(out / "last", model, info)

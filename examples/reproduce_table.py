@@ -1,9 +1,10 @@
 """Reproduce the thesis' Table 4.1 on our data, from scratch: GAT vs MLP baseline, plus the cutout ablation.
 
 Generates a dataset with `clothlift generate` defaults (or reuses ``--data``), trains the default GAT
-with cutout, the MLP baseline with cutout and the GAT without cutout (same data, epochs, schedule and
-seed), evaluates all three on the test split (unoccluded and under 10/25/40 % occlusion) and writes
-``OUT/table.md`` and ``OUT/table.json``. Every step resumes when rerun with the same arguments.
+with cutout, our MLP baseline with cutout, the thesis code's one-layer baseline with cutout and the GAT
+without cutout (same data, epochs, schedule and seed), evaluates each on the test split (unoccluded and
+under 10/25/40 % occlusion) and writes ``OUT/table.md`` and ``OUT/table.json``. Every step resumes when
+rerun with the same arguments; ``--runs`` splits the rows over processes.
 
     python examples/reproduce_table.py --out runs/table --samples 1600 --epochs 24 --lr 5e-4 --lr-final 5e-5 --bf16
 
@@ -20,7 +21,12 @@ from cloth_env.generator import GeneratorConfig, generate_dataset
 from estimator.evaluate import evaluate
 from estimator.train import TrainConfig, train
 
-RUNS = {"gat": ("gat", 0.5), "mlp": ("mlp", 0.5), "gat_nocutout": ("gat", 0.0)}
+RUNS = {  # name: (model, cutout probability, model config overrides)
+    "gat": ("gat", 0.5, {}),
+    "mlp": ("mlp", 0.5, {}),                          # ours: hidden layers of 1,024 and 1,024
+    "mlp_linear": ("mlp", 0.5, {"mlp_hidden": ()}),   # the thesis code's baseline: one nn.Linear
+    "gat_nocutout": ("gat", 0.0, {}),
+}
 
 
 def metrics_row(name: str, train_result: dict, test_result: dict) -> str:
@@ -41,25 +47,37 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--bf16", action="store_true", help="bfloat16 autocast while training (AMX CPUs)")
+    parser.add_argument("--canonical-labels", action="store_true",
+                        help="train on targets relabelled by the grid symmetry closest to the template")
+    parser.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS),
+                        help="train only these rows (e.g. one process per core); the table lists every "
+                             "trained row found in --out")
     args = parser.parse_args()
     out = Path(args.out)
     data = Path(args.data) if args.data else out / "data"
     if not args.data:
         generate_dataset(data, args.samples, GeneratorConfig(), seed=1, workers=args.workers)
     results = {}
-    for name, (model, cutout) in RUNS.items():
+    for name, (model, cutout, overrides) in RUNS.items():
         run = out / name
-        config = TrainConfig(data=str(data), out=str(run), model=model, epochs=args.epochs, lr=args.lr,
-                             lr_final=args.lr_final, cutout_prob=cutout, seed=args.seed, threads=args.threads,
-                             bf16=args.bf16, resume=(run / "train_state.pt").exists())
-        checkpoint = train(config)
+        if name not in args.runs and not (run / "train_state.pt").exists():
+            continue
+        config = TrainConfig(data=str(data), out=str(run), model=model, model_overrides=overrides,
+                             epochs=args.epochs, lr=args.lr, lr_final=args.lr_final, cutout_prob=cutout,
+                             seed=args.seed, threads=args.threads, bf16=args.bf16,
+                             canonical_labels=args.canonical_labels, resume=(run / "train_state.pt").exists())
+        checkpoint = train(config)  # a finished run returns at once
         results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",)),
                          "test": evaluate(checkpoint, data, "test")}
-    gat, mlp = results["gat"]["test"]["mve_cm"], results["mlp"]["test"]["mve_cm"]
     lines = ["| model | train l1 (m) | train mve (cm) | test l1 (m) | test mve (cm) | test mve_sym (cm) | "
              "test mve, 25 % occluded (cm) |", "|---|---|---|---|---|---|---|"]
     lines += [metrics_row(name, r["train"], r["test"]) for name, r in results.items()]
-    lines.append(f"\nGAT test mve vs MLP: {100 * (1 - gat / mlp):+.1f} % less error (thesis: 38 % less).")
+    for baseline in ("mlp", "mlp_linear"):
+        if "gat" in results and baseline in results:
+            gat, base = results["gat"]["test"], results[baseline]["test"]
+            lines.append(f"\nGAT vs {baseline}: {100 * (1 - gat['mve_cm'] / base['mve_cm']):+.1f} % less test mve, "
+                         f"{100 * (1 - gat['mve_sym_cm'] / base['mve_sym_cm']):+.1f} % less test mve_sym "
+                         "(thesis: 38 % less).")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "table.json").write_text(json.dumps(results, indent=1))
     print("\n".join(lines))

@@ -12,6 +12,7 @@ attempt's lift and hold, exactly as the environment does it) on:
 Usage::
 
     python -m cloth_env.envs.calibrate --caps 0.35 0.40 0.45 --count 30 --start-states data/stats100
+    python -m cloth_env.envs.calibrate --count 40 --start-states data/c1600 --env-kwargs '{"lift_speed": 0.5}'
 """
 
 from __future__ import annotations
@@ -68,9 +69,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--count", type=int, default=30, help="start states (pool indices 0..count-1)")
     parser.add_argument("--start-states", default="cache", help="'cache' or a dataset directory / .npy file")
     parser.add_argument("--grasps", nargs="+", default=list(GRASPS), choices=GRASPS)
+    parser.add_argument("--env-kwargs", type=json.loads, default={},
+                        help='more ClothLiftEnv keywords as JSON, e.g. \'{"lift_speed": 0.5}\'')
     args = parser.parse_args(argv)
     for cap in args.caps:
-        print(json.dumps(measure_cap(cap, args.count, args.start_states, tuple(args.grasps))), flush=True)
+        result = measure_cap(cap, args.count, args.start_states, tuple(args.grasps), **args.env_kwargs)
+        print(json.dumps({**result, "env_kwargs": args.env_kwargs}), flush=True)
     return 0
 
 
