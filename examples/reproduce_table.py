@@ -35,6 +35,12 @@ def metrics_row(name: str, train_result: dict, test_result: dict) -> str:
             f"{test_result['mve_cm']:.2f} | {test_result['mve_sym_cm']:.2f} | {occluded:.2f} |")
 
 
+def finished(run: Path, epochs: int) -> bool:
+    """Whether the training run in ``run`` completed ``epochs`` epochs (its last checkpoint says so)."""
+    last = run / "last.json"
+    return last.is_file() and json.loads(last.read_text()).get("training", {}).get("epoch", 0) >= epochs
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="runs/table")
@@ -60,13 +66,16 @@ def main() -> None:
     results = {}
     for name, (model, cutout, overrides) in RUNS.items():
         run = out / name
-        if name not in args.runs and not (run / "train_state.pt").exists():
+        if name in args.runs:
+            config = TrainConfig(data=str(data), out=str(run), model=model, model_overrides=overrides,
+                                 epochs=args.epochs, lr=args.lr, lr_final=args.lr_final, cutout_prob=cutout,
+                                 seed=args.seed, threads=args.threads, bf16=args.bf16,
+                                 canonical_labels=args.canonical_labels, resume=(run / "train_state.pt").exists())
+            checkpoint = train(config)  # a finished run returns at once
+        elif finished(run, args.epochs):  # trained by another process: evaluate it, never train it here
+            checkpoint = run / ("best.safetensors" if (run / "best.safetensors").exists() else "last.safetensors")
+        else:
             continue
-        config = TrainConfig(data=str(data), out=str(run), model=model, model_overrides=overrides,
-                             epochs=args.epochs, lr=args.lr, lr_final=args.lr_final, cutout_prob=cutout,
-                             seed=args.seed, threads=args.threads, bf16=args.bf16,
-                             canonical_labels=args.canonical_labels, resume=(run / "train_state.pt").exists())
-        checkpoint = train(config)  # a finished run returns at once
         results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",)),
                          "test": evaluate(checkpoint, data, "test")}
     lines = ["| model | train l1 (m) | train mve (cm) | test l1 (m) | test mve (cm) | test mve_sym (cm) | "

@@ -46,6 +46,12 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     After a success the cloth stays lifted (the episode ends). Otherwise the gripper lowers to
     ``release_height``, releases, and the cloth settles for at most ``settle_max_time``.
 
+    The default ``lift_speed`` (2 m/s) is a fast lift: the score does not depend on it (over 40 start
+    states a centre grasp succeeds from 100 % at 0.5 and at 2 m/s, a corner grasp from 2.5 % and 5 %), but
+    while the gripper moves the free edges whip and edges stretch transiently (the worst edge over 1.10x
+    rest in 41 % of held physics steps at 2 m/s, 14 % at 1 m/s, 2.7 % at 0.5 m/s; README). Use
+    ``lift_speed=0.5`` (the generator's speed, 2.2x slower) where the motion itself matters.
+
     ``action_mode="picker"``: ``Box(-1, 1, (4,), float32)``, a SoftGym-style picker with an action repeat.
 
     | Num | Action                   | Min | Max | Unit                                                   |
