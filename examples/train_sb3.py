@@ -9,12 +9,9 @@ bandit (the best pick, the cloth's centre, is a function of the current mesh), w
 regularised Q-learning with a short horizon (``gamma`` 0.9) fits well.
 
 Observations are normalised by running statistics (``VecNormalize``) and the entropy coefficient starts
-at 0.1. Before, on raw observations with SB3's start of 1.0, a 1,200-step run did not learn. An ad-hoc
-check outside the repository supports this: a one-step stand-in task (reward falls with the distance from
-the pick to the centre vertex) on observations built from 100 start states (true vertices, randomly turned,
-1 cm noise), 1,500 steps, 200 test states. The pick missed
-the centre by a median of 14.9 cm before (2 gradient steps per transition), 10.5 cm with both changes at 4,
-and 7.2 cm at one. A supervised MLP on the same 1,500 observations misses by 0.7 cm.
+at 0.1. Before, on raw observations with SB3's start of 1.0, a 1,200-step run did not learn (63 %
+held-out against 58 % for random picks). These settings were chosen with an ad-hoc stand-in task that is
+not in the repository, so its figures are not quoted here; the README's runs are the evidence.
 
 The README's runs train with ``success_bonus=1``. With the default reward (``lifted_fraction - 1`` per
 attempt), a failed attempt still lifts about 93 % of the cloth and earns about -0.07 against 0 for a
