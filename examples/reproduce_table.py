@@ -35,6 +35,12 @@ def metrics_row(name: str, train_result: dict, test_result: dict) -> str:
             f"{test_result['mve_cm']:.2f} | {test_result['mve_sym_cm']:.2f} | {occluded:.2f} |")
 
 
+def relative(value: float, reference: float) -> str:
+    """``value`` against ``reference`` in words, e.g. ``4.2 % below``."""
+    change = 100 * (value / reference - 1)
+    return f"{abs(change):.1f} % {'below' if change < 0 else 'above'}"
+
+
 def finished(run: Path, epochs: int) -> bool:
     """Whether the training run in ``run`` completed ``epochs`` epochs (its last checkpoint says so)."""
     last = run / "last.json"
@@ -84,9 +90,8 @@ def main() -> None:
     for baseline in ("mlp", "mlp_linear"):
         if "gat" in results and baseline in results:
             gat, base = results["gat"]["test"], results[baseline]["test"]
-            lines.append(f"\nGAT vs {baseline}: {100 * (1 - gat['mve_cm'] / base['mve_cm']):+.1f} % less test mve, "
-                         f"{100 * (1 - gat['mve_sym_cm'] / base['mve_sym_cm']):+.1f} % less test mve_sym "
-                         "(thesis: 38 % less).")
+            lines.append(f"\nGAT against {baseline}: test mve {relative(gat['mve_cm'], base['mve_cm'])}, test "
+                         f"mve_sym {relative(gat['mve_sym_cm'], base['mve_sym_cm'])} (thesis: 38 % below).")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "table.json").write_text(json.dumps(results, indent=1))
     print("\n".join(lines))

@@ -19,9 +19,9 @@ def saved(tmp_path, arch="gat", **overrides):
     return model, save_checkpoint(tmp_path / f"ckpt_{arch}", model, {"note": "test"})
 
 
-@pytest.mark.parametrize("arch", ["gat", "mlp"])
-def test_round_trip_gives_identical_predictions(tmp_path, arch):
-    model, path = saved(tmp_path, arch)
+@pytest.mark.parametrize("arch, overrides", [("gat", {}), ("mlp", {}), ("mlp", {"mlp_hidden": ()})])
+def test_round_trip_gives_identical_predictions(tmp_path, arch, overrides):
+    model, path = saved(tmp_path, arch, **overrides)  # mlp_hidden=(): the thesis code's one linear layer
     loaded, doc = load_checkpoint(path)
     x = 0.9 + 0.1 * torch.rand(2, 32, 32)
     with torch.no_grad():
