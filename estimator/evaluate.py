@@ -76,8 +76,9 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         device: torch device.
 
     Returns:
-        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "labels": ..., "num_samples": N, ..., "occlusion": {shape: {"10":
-        {"l1", "mve_cm", "mve_sym_cm", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded.
+        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "labels": ..., "num_samples": N, ..., "occlusion":
+        {shape: {"10": {"l1", "mve_cm", "mve_sym_cm", "occluded_fraction"}, ...}}}``; the top-level metrics
+        are unoccluded.
     """
     t0 = time.perf_counter()
     depth, vertices, manifest = load_split(data_dir, split, max_samples)
@@ -86,7 +87,8 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     far = manifest.get("camera", {}).get("far")
     clean = summary(predict_batched(est.model, depth, batch_size, device), vertices)
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
-                              "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean, "occlusion": {}}
+                              "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
+                              "occlusion": {}}
     for shape in shapes:
         result["occlusion"][shape] = {}
         for fraction in levels:

@@ -9,7 +9,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from estimator.checkpoint import CANONICAL, check_compatible, checkpoint_paths, label_convention, load_checkpoint
+from estimator.checkpoint import (CANONICAL, check_compatible, checkpoint_paths, label_convention,
+                                  load_checkpoint)
 from estimator.model import EstimatorModel, ModelConfig
 from estimator.template import canonical_labels
 

@@ -296,7 +296,8 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
         history.append(row)
         info = {"data": str(Path(config.data).resolve()), "dataset_seed": manifest.get("seed"),
                 "camera": manifest.get("camera"),
-                "labels": CANONICAL if config.canonical_labels else AS_GENERATED, "train_samples": len(depth), "val_samples": len(val_depth), "epoch": epoch + 1,
+                "labels": CANONICAL if config.canonical_labels else AS_GENERATED,
+                "train_samples": len(depth), "val_samples": len(val_depth), "epoch": epoch + 1,
                 "epochs": config.epochs, "wall_time_s": wall, "machine": machine_info(config.device),
                 "train_config": config.to_dict(), "val": val, "train_l1_augmented": train_l1}
         save_checkpoint(out / "last", model, info)
