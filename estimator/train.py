@@ -40,7 +40,7 @@ from estimator.inference import predict_batched
 from estimator.metrics import l1_loss, summary
 from estimator.model import EstimatorModel, ModelConfig, build_model, preset_config
 from estimator.occlusion import cutout
-from estimator.template import TemplateGraph, canonical_labels
+from estimator.template import canonical_labels
 
 STATE_NAME, CONFIG_NAME, METRICS_NAME = "train_state.pt", "train_config.json", "metrics.csv"
 METRIC_COLUMNS = ("epoch", "lr", "train_l1", "val_l1", "val_mve_cm", "val_mve_sym_cm", "epoch_seconds",
@@ -265,12 +265,12 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
         raise DatasetError(f"{config.data}: vertices have V={vertices.shape[1]} but grid_n={manifest['grid_n']}")
     val_depth, val_vertices = _arrays(open_dataset(config.data, "val"), config.max_val_samples)
     model_config = model_config_for(config, manifest, depth)
-    if config.canonical_labels:
-        template = TemplateGraph(model_config.grid_n, model_config.cloth_side, model_config.cloth_z0).vertices
-        vertices = canonical_labels(vertices, template)
-        val_vertices = canonical_labels(val_vertices, template) if len(val_vertices) else val_vertices
     torch.manual_seed(config.seed)
     model = build_model(model_config).to(config.device)
+    if config.canonical_labels:
+        vertices = canonical_labels(vertices, model.template.vertices)
+        if len(val_vertices):
+            val_vertices = canonical_labels(val_vertices, model.template.vertices)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     start, history, best_val, wall = 0, [], math.inf, 0.0
     fingerprint = _data_fingerprint(manifest)
@@ -321,5 +321,11 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
             on_epoch_end(epoch, row)
     if writer is not None:
         writer.close()
-    best = checkpoint_paths(out / "best")[0]
-    return best if best.exists() else checkpoint_paths(out / "last")[0]
+    return run_checkpoint(out)
+
+
+def run_checkpoint(out: str | os.PathLike) -> Path:
+    """The weights a training run in ``out`` stands for: ``best.safetensors`` (lowest validation l1), or
+    ``last.safetensors`` when the data has no val split."""
+    best = checkpoint_paths(Path(out) / "best")[0]
+    return best if best.exists() else checkpoint_paths(Path(out) / "last")[0]

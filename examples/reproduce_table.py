@@ -19,7 +19,7 @@ from pathlib import Path
 
 from cloth_env.generator import GeneratorConfig, generate_dataset
 from estimator.evaluate import evaluate
-from estimator.train import TrainConfig, train
+from estimator.train import TrainConfig, run_checkpoint, train
 
 RUNS = {  # name: (model, cutout probability, model config overrides)
     "gat": ("gat", 0.5, {}),
@@ -79,7 +79,7 @@ def main() -> None:
                                  canonical_labels=args.canonical_labels, resume=(run / "train_state.pt").exists())
             checkpoint = train(config)  # a finished run returns at once
         elif finished(run, args.epochs):  # trained by another process: evaluate it, never train it here
-            checkpoint = run / ("best.safetensors" if (run / "best.safetensors").exists() else "last.safetensors")
+            checkpoint = run_checkpoint(run)
         else:
             continue
         results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",)),
