@@ -11,6 +11,7 @@ from cloth_env.camera import DepthCamera
 from cloth_env.config import PRESETS, CameraConfig, ClothConfig, SceneConfig, scene_preset
 from cloth_env.generator import GeneratorConfig, generate_shard
 from cloth_env.sim import ClothSim
+from estimator.template import TemplateGraph
 
 
 def bench_physics(cloth: ClothConfig, seconds: float = 1.0) -> dict[str, float]:
@@ -43,10 +44,11 @@ def bench_depth(size: int, frames: int = 30) -> float:
     return rate
 
 
-def bench_generation(samples: int = 16, seed: int = 0) -> dict[str, float]:
-    """Samples per second of one worker running the generator at its defaults (physics, view check,
-    depth rendering), and the simulated seconds per sample."""
-    config = GeneratorConfig()
+def bench_generation(samples: int = 16, seed: int = 0, config: GeneratorConfig | None = None) -> dict[str, float]:
+    """Samples per second of one worker running the generator (physics, view check, depth rendering), the
+    simulated seconds per sample, and the longest edge of each settled sample over its rest length
+    (median and worst), so that speed is never bought with stretch. ``config``: the defaults if None."""
+    config = config or GeneratorConfig()
     sim = ClothSim(config.scene)
     camera = DepthCamera(sim.model, config.scene.camera)
     start = time.perf_counter()
@@ -55,7 +57,10 @@ def bench_generation(samples: int = 16, seed: int = 0) -> dict[str, float]:
     camera.close()
     done = len(arrays["depth"])
     simulated = sim.steps_taken * sim.cloth.timestep
-    return {"samples_per_s_per_worker": done / wall, "simulated_s_per_sample": simulated / done, "samples": done}
+    template = TemplateGraph(config.scene.cloth.grid_n, config.scene.cloth.side)
+    stretch = template.edge_stretch(arrays["vertices"]).max(axis=1)
+    return {"samples_per_s_per_worker": done / wall, "simulated_s_per_sample": simulated / done, "samples": done,
+            "settled_edge_stretch_median": float(np.median(stretch)), "settled_edge_stretch_max": float(stretch.max())}
 
 
 def bench_sim(quick: bool = False) -> dict[str, Any]:
@@ -67,5 +72,5 @@ def bench_sim(quick: bool = False) -> dict[str, Any]:
         result[f"physics_{cloth.grid_n}x{cloth.grid_n}"] = bench_physics(cloth, seconds if preset == "default" else 0.1)
     for size in (128, 1080):
         result[f"depth_fps_{size}"] = bench_depth(size, 10 if quick or size > 512 else 50)
-    result.update(bench_generation(4 if quick else 16))
+    result.update(bench_generation(4 if quick else 32))
     return result

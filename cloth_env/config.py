@@ -48,12 +48,19 @@ class ClothConfig:
     """Flex self-collision mode: ``auto`` (on) or ``none`` (off, for comparison only)."""
     timestep: float = 0.005
     """Physics time step (s). 6 ms lets a settled heap stretch edges by 11 %; 5 ms stays under 7 %."""
+    held_substeps: int = 2
+    """Physics substeps per ``timestep`` while a gripper holds the cloth, each with the timestep and the
+    edge and grasp ``solref`` time constants divided by this (MuJoCo allows a time constant down to two
+    timesteps, so a shorter step is what makes the edges stiffer). A fold that pulls free of the pile or
+    the table mid-lift jerks the hanging cloth: in 32 generated samples, 2.0 % of held 5 ms steps had an
+    edge over 1.10x rest (worst 1.20x) with 1 substep, none with 2 (worst 1.09x)."""
     solver_iterations: int = 30
     """Newton solver iterations cap per step (it converges in about 5)."""
     noslip_iterations: int = 5
     """MuJoCo noslip iterations while no gripper holds the cloth: without them soft friction lets a folded
     cloth creep for seconds. Off while the cloth is held (see `ClothSim`), where their hard friction would
-    pull against the edge constraints and over-stretch the cloth."""
+    pull against the edge constraints and over-stretch the cloth, and while a released cloth still falls
+    or slides (`ClothSim.settle`), for the same reason."""
     table_half_size: float = 1.0
     """Half side of the square table top (m), as rendered (the plane collides everywhere). Wide enough
     that every pixel of the default camera, and of wider render views, sees the table."""
@@ -69,6 +76,8 @@ class ClothConfig:
             object.__setattr__(self, "radius", min(0.004, 0.2 * self.spacing))
         if self.side <= 0 or self.mass <= 0 or self.radius <= 0 or self.timestep <= 0:
             raise ValueError("side, mass, radius and timestep must be positive")
+        if self.held_substeps < 1:
+            raise ValueError(f"held_substeps must be at least 1, got {self.held_substeps}")
         if self.selfcollide not in ("auto", "none", "bvh", "sap", "narrow"):
             raise ValueError(f"selfcollide must be auto|none|bvh|sap|narrow, got {self.selfcollide!r}")
 

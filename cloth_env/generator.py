@@ -55,6 +55,9 @@ class GeneratorConfig:
     """Cap on settling after a release (simulated s)."""
     settle_speed_tol: float = 0.02
     """Settled when no vertex moved faster than this on average over 0.1 s."""
+    settle_noslip_speed: float | None = 0.3
+    """Noslip stays off after a release until no vertex moves faster than this (m/s, over 0.1 s); see
+    `ClothSim.settle`. None: noslip from the release, as data made before this option (`data/c1600`)."""
     shard_size: int = 50
     """Samples per shard file."""
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
@@ -67,6 +70,8 @@ class GeneratorConfig:
             raise ValueError("two_handed_share must be in [0, 1]")
         if not 0 < self.lift_min <= self.lift_max or self.drag_max < 0:
             raise ValueError("need 0 < lift_min <= lift_max and drag_max >= 0")
+        if self.settle_noslip_speed is not None and self.settle_noslip_speed < self.settle_speed_tol:
+            raise ValueError("settle_noslip_speed must be None or at least settle_speed_tol")
         if self.shard_size < 1 or abs(sum(self.split_fractions) - 1.0) > 1e-6:
             raise ValueError("shard_size must be >= 1 and split_fractions must sum to 1")
 
@@ -100,7 +105,7 @@ def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> 
                 drag[axis] = np.clip(end, -ws, ws) - start[axis] if abs(start[axis]) <= ws else 0.0
     sim.move({h: (*(grasp_points[h][:2] + drag), action[h, 2]) for h in hands}, config.speed)
     sim.release()
-    return sim.settle(config.settle_max_time, config.settle_speed_tol)
+    return sim.settle(config.settle_max_time, config.settle_speed_tol, noslip_speed=config.settle_noslip_speed)
 
 
 def apply_action_in_view(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generator,

@@ -44,6 +44,7 @@ class ClothSim:
         edges = m.flex_edge[m.flex_edgeadr[flex]:m.flex_edgeadr[flex] + m.flex_edgenum[flex]]
         self._edges = edges.astype(np.int64)
         self._edge_rest = np.linalg.norm(self._rest_pos[edges[:, 0]] - self._rest_pos[edges[:, 1]], axis=1)
+        self._eq_timeconst = m.eq_solref[:, 0].copy()  # edge and grasp constraints, at the full timestep
         self._grip_mocap = [int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"gripper{g}")])
                             for g in range(NUM_GRIPPERS)]
         self._grasp_eq = np.array([[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, grasp_equality_name(g, s))
@@ -203,32 +204,62 @@ class ClothSim:
         """Simulate ``duration`` seconds without moving the grippers."""
         self.step(int(round(duration / self.cloth.timestep)))
 
-    def settle(self, max_time: float = 2.0, speed_tol: float = 0.02, window: float = 0.1) -> float:
+    def settle(self, max_time: float = 2.0, speed_tol: float = 0.02, window: float = 0.1,
+               noslip_speed: float | None = 0.3) -> float:
         """Simulate until the cloth is at rest, or ``max_time`` (s) passed.
 
         At rest means no vertex moved more than ``speed_tol * window`` (m) over the last ``window``
         seconds (a mean speed below ``speed_tol`` m/s; instantaneous contact jitter does not count).
+
+        Noslip (hard friction, `ClothConfig.noslip_iterations`) stays off while the cloth falls or slides:
+        until a window in which no vertex moved faster than ``noslip_speed`` m/s on average. Its hard
+        friction would pin the part that lands first while the rest still moves and pull edges long (the
+        worst settled edge of 48 generated samples: 1.11 to 1.14x rest with noslip from the release, 1.05
+        to 1.06x like this), and noslip steps cost more. From that window on it stays on, so a resting pile
+        does not creep, and the cloth is only called at rest in a window with noslip on. ``None``: noslip on
+        from the start (the behaviour before this option; the data of the README's tables).
 
         Returns:
             The simulated time it took (s); ``max_time`` means the cap was hit.
         """
         steps = max(1, int(round(window / self.cloth.timestep)))
         elapsed, before = 0.0, self.vertices()
-        while elapsed < max_time - 1e-9:
-            self.step(steps)
-            elapsed += steps * self.cloth.timestep
-            now = self.vertices()
-            if np.abs(now - before).max() < speed_tol * window:
-                break
-            before = now
+        sliding = noslip_speed is not None and not any(len(g) for g in self.grasped)
+        try:
+            while elapsed < max_time - 1e-9:
+                if sliding:
+                    self.model.opt.noslip_iterations = 0
+                else:
+                    self._update_noslip()
+                self.step(steps)
+                elapsed += steps * self.cloth.timestep
+                now = self.vertices()
+                moved = float(np.abs(now - before).max())
+                if not sliding and moved < speed_tol * window:
+                    break
+                sliding = sliding and moved > noslip_speed * window
+                before = now
+        finally:
+            self._update_noslip()
         return elapsed
 
     def max_vertex_speed(self) -> float:
         return float(np.abs(self.data.qvel[self._dofs]).reshape(-1, 3).max(axis=0).max())
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps; raise `SimulationUnstableError` if the state blows up."""
-        mujoco.mj_step(self.model, self.data, n)
+        """Advance ``n`` physics steps of ``timestep`` (each in ``held_substeps`` substeps while a gripper
+        holds the cloth, see `ClothConfig.held_substeps`); raise `SimulationUnstableError` if the state
+        blows up."""
+        k = self.cloth.held_substeps
+        if k > 1 and any(len(g) for g in self.grasped):
+            m = self.model
+            m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / k, self._eq_timeconst / k
+            try:
+                mujoco.mj_step(m, self.data, n * k)
+            finally:
+                m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep, self._eq_timeconst
+        else:
+            mujoco.mj_step(self.model, self.data, n)
         self.steps_taken += n
         self.check_stable()
 

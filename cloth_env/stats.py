@@ -45,13 +45,11 @@ def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[st
     n, radius = data.grid_n, float(data.manifest["cloth_radius"])
     spacing = float(data.manifest["cloth_side"]) / (n - 1)
     template = TemplateGraph(n, float(data.manifest["cloth_side"]))
-    senders, receivers = template.edges
-    rest = np.linalg.norm(template.vertices[senders] - template.vertices[receivers], axis=1)
     camera = data.manifest.get("camera")
     heights, gaps, lowest, stretch, visible = [], [], np.inf, [], []
     for i in range(len(data)):
         v = data[i].vertices
-        stretch.append(float((np.linalg.norm(v[senders] - v[receivers], axis=1) / rest).max()))
+        stretch.append(float(template.edge_stretch(v).max()))
         visible.append(camera is None or in_view(v, camera))
         heights.append(float(v[:, 2].max()))
         lowest = min(lowest, float(v[:, 2].min()))

@@ -20,7 +20,8 @@ def _generate(args: argparse.Namespace) -> int:
     if args.image_size:
         scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=args.image_size,
                                                                       height=args.image_size))
-    config = GeneratorConfig(scene=scene, two_handed_share=args.two_handed_share, shard_size=args.shard_size)
+    legacy = {"settle_noslip_speed": None} if args.noslip_from_release else {}
+    config = GeneratorConfig(scene=scene, two_handed_share=args.two_handed_share, shard_size=args.shard_size, **legacy)
     manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=args.workers,
                                 show_progress=not args.no_progress)
     splits = {k: len(v) for k, v in manifest["splits"].items()}
@@ -86,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--image-size", type=int, help="depth image side in pixels (overrides the preset's)")
     p.add_argument("--two-handed-share", type=float, default=0.2, help="share of two-handed actions")
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
+    p.add_argument("--noslip-from-release", action="store_true",
+                   help="hard friction from the release on, as data made before 2026-12-15 (data/c1600)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_generate)
 

@@ -137,6 +137,20 @@ class TemplateGraph:
     def num_edges(self) -> int:
         return int(self.edges.shape[1])
 
+    def edge_stretch(self, vertices: np.ndarray) -> np.ndarray:
+        """Length over rest length of every edge of a deformed mesh.
+
+        Args:
+            vertices: ``(..., V, 3)`` metres, in the template's vertex order.
+
+        Returns:
+            ``(..., E)`` ratios (1 = rest length), in the order of ``edges``.
+        """
+        senders, receivers = self.edges
+        rest = np.linalg.norm(self.vertices[senders] - self.vertices[receivers], axis=-1)
+        v = np.asarray(vertices)
+        return np.linalg.norm(v[..., senders, :] - v[..., receivers, :], axis=-1) / rest
+
     def symmetries(self) -> np.ndarray:
         """``(8, V)`` vertex permutations of the square grid's symmetries (see `grid_symmetries`)."""
         return grid_symmetries(self.n)

@@ -61,6 +61,8 @@ def main() -> None:
     parser.add_argument("--bf16", action="store_true", help="bfloat16 autocast while training (AMX CPUs)")
     parser.add_argument("--canonical-labels", action="store_true",
                         help="train on targets relabelled by the grid symmetry closest to the template")
+    parser.add_argument("--train-samples", type=int, default=None,
+                        help="train on only the first N samples of the train split (learning curves) [all]")
     parser.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS),
                         help="train only these rows (e.g. one process per core); the table lists every "
                              "trained row found in --out")
@@ -76,13 +78,15 @@ def main() -> None:
             config = TrainConfig(data=str(data), out=str(run), model=model, model_overrides=overrides,
                                  epochs=args.epochs, lr=args.lr, lr_final=args.lr_final, cutout_prob=cutout,
                                  seed=args.seed, threads=args.threads, bf16=args.bf16,
-                                 canonical_labels=args.canonical_labels, resume=(run / "train_state.pt").exists())
+                                 canonical_labels=args.canonical_labels, max_train_samples=args.train_samples,
+                                 resume=(run / "train_state.pt").exists())
             checkpoint = train(config)  # a finished run returns at once
         elif finished(run, args.epochs):  # trained by another process: evaluate it, never train it here
             checkpoint = run_checkpoint(run)
         else:
             continue
-        results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",)),
+        results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",),
+                                           max_samples=args.train_samples),
                          "test": evaluate(checkpoint, data, "test")}
     lines = ["| model | train l1 (m) | train mve (cm) | test l1 (m) | test mve (cm) | test mve_sym (cm) | "
              "test mve, 25 % occluded (cm) |", "|---|---|---|---|---|---|---|"]

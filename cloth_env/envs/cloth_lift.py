@@ -160,7 +160,9 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     | ``torch_threads``   | int or None     | 1                 | torch threads of the estimator (process-wide)      |
 
     ## Version History
-    - v0: initial version.
+    - v0: initial version. Unreleased, so changed in place on 2026-12-15: the held cloth is simulated in
+      two substeps per 5 ms step (`ClothConfig.held_substeps`), and noslip waits until a released cloth
+      slows down (`ClothSim.settle`); both change the physics, the start states and the speed (README).
     """
 
     def __init__(self, obs_mode: str = "mesh_estimated", action_mode: str = "pick_lift",

@@ -134,3 +134,12 @@ def test_layer_separation_finds_a_fold():
     folded[top, 2] = 0.008
     gaps = layer_separation(folded, n, s)
     assert len(gaps) == n and np.allclose(gaps, 0.008, atol=1e-4)  # row 4 over row 1; row 3 over row 2 is a neighbour
+
+
+def test_bench_generation_reports_speed_and_settled_stretch():
+    from cloth_env.bench import bench_generation
+
+    result = bench_generation(samples=2, seed=0)
+    assert result["samples"] == 2 and result["samples_per_s_per_worker"] > 0
+    assert result["simulated_s_per_sample"] > 0.5  # a lift, a drag and at least 0.2 s of settling
+    assert 1.0 <= result["settled_edge_stretch_median"] <= result["settled_edge_stretch_max"] < 1.10

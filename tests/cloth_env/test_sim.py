@@ -65,6 +65,60 @@ def test_two_handed_lift_and_settle_keep_the_cloth_sound():
     assert sim.max_vertex_speed() < 1.0
 
 
+def test_held_steps_run_in_substeps_and_restore_the_timestep_and_solref():
+    sim = ClothSim()
+    timestep, solref = sim.model.opt.timestep, sim.model.eq_solref.copy()
+    sim.grasp(0, (0.0, 0.0))
+    start = sim.time
+    sim.step(3)
+    assert sim.time == pytest.approx(start + 3 * timestep)  # 3 steps of 2 substeps each
+    assert sim.model.opt.timestep == timestep
+    np.testing.assert_array_equal(sim.model.eq_solref, solref)
+    one = ClothSim(ClothConfig(held_substeps=1))
+    one.grasp(0, (0.0, 0.0))
+    sim.move({0: (0.0, 0.0, 0.2)}, speed=0.5)
+    one.move({0: (0.0, 0.0, 0.2)}, speed=0.5)
+    assert sim.steps_taken - 3 == one.steps_taken  # same steps, each split in two for `sim`
+    assert not np.allclose(sim.vertices(), one.vertices(), atol=1e-4)
+
+
+def _dropped_cloth() -> ClothSim:
+    sim = ClothSim()
+    sim.grasp(0, (0.1, 0.05))
+    sim.move({0: (0.1, 0.05, 0.3)}, speed=0.5)
+    sim.release()
+    return sim
+
+
+@pytest.mark.parametrize("noslip_speed", [0.3, None])
+def test_settle_turns_noslip_on_only_once_the_cloth_slows_down(noslip_speed):
+    sim = _dropped_cloth()
+    windows = []  # (noslip iterations, largest vertex displacement) of each 0.1 s window
+    step = sim.step
+
+    def recording_step(n=1):
+        before = sim.vertices()
+        iterations = int(sim.model.opt.noslip_iterations)
+        step(n)
+        windows.append((iterations, float(np.abs(sim.vertices() - before).max())))
+
+    sim.step = recording_step
+    elapsed = sim.settle(max_time=2.0, noslip_speed=noslip_speed)
+    iterations = [it for it, _ in windows]
+    assert len(windows) == round(elapsed / 0.1) and elapsed < 2.0
+    assert iterations[-1] == sim.cloth.noslip_iterations and windows[-1][1] < 0.002  # at rest, with noslip
+    if noslip_speed is None:
+        assert set(iterations) == {sim.cloth.noslip_iterations}
+    else:  # off while the cloth falls faster than 0.3 m/s, then on for good
+        first_on = iterations.index(sim.cloth.noslip_iterations)
+        assert first_on >= 1 and set(iterations[:first_on]) == {0}
+        assert set(iterations[first_on:]) == {sim.cloth.noslip_iterations}
+        assert all(moved > 0.03 for _, moved in windows[:first_on - 1])
+        assert windows[first_on - 1][1] <= 0.03
+    assert sim.model.opt.noslip_iterations == sim.cloth.noslip_iterations  # restored for the resting cloth
+    assert sim.edge_stretch().max() < 1.10
+
+
 def test_grasp_picks_the_top_most_vertex_near_the_point():
     sim = ClothSim()
     v = sim.vertices()

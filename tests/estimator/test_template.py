@@ -57,3 +57,12 @@ def test_bad_arguments_are_refused():
         TemplateGraph(1)
     with pytest.raises(ValueError, match="edge indices"):
         TemplateGraph(3, edges=np.array([[0], [9]]))
+
+
+def test_edge_stretch_is_one_at_rest_and_follows_a_uniform_scaling():
+    template = TemplateGraph(5, side=0.5)
+    np.testing.assert_allclose(template.edge_stretch(template.vertices), 1.0, rtol=1e-6)
+    batch = np.stack([template.vertices, 1.1 * template.vertices])
+    stretch = template.edge_stretch(batch)
+    assert stretch.shape == (2, template.num_edges)
+    np.testing.assert_allclose(stretch[1], 1.1, rtol=1e-6)
