@@ -30,6 +30,7 @@ def _train(args: argparse.Namespace) -> int:
         overrides["mlp_hidden"] = tuple(overrides["mlp_hidden"])
     given = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final,
              "seed": args.seed, "cutout_prob": args.cutout_prob, "cutout_count": args.cutout_count,
+             "rotate_prob": args.rotate_prob,
              "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
              "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads}
     config = TrainConfig(data=args.data, out=args.out, model=args.model, preset=args.preset,
@@ -88,6 +89,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--cutout-count", type=int, help="maximum cutout rectangles per image [2]")
     p.add_argument("--cutout-size", type=float, nargs=2, metavar=("MIN", "MAX"),
                    help="cutout rectangle side range, fractions of the image side [0.1 0.3]")
+    p.add_argument("--rotate-prob", type=float,
+                   help="probability of turning a training sample by random quarter turns about the camera axis [0]")
     p.add_argument("--max-samples", type=int, help="use only this many training samples [all]")
     p.add_argument("--canonical-labels", action="store_true",
                    help="relabel targets by the grid symmetry closest to the flat template (TRTM)")

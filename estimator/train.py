@@ -40,6 +40,7 @@ from estimator.inference import predict_batched
 from estimator.metrics import l1_loss, summary
 from estimator.model import EstimatorModel, ModelConfig, build_model, preset_config
 from estimator.occlusion import cutout
+from estimator.rotation import check_rotatable, rotate_quarter_turns
 from estimator.template import canonical_labels
 
 STATE_NAME, CONFIG_NAME, METRICS_NAME = "train_state.pt", "train_config.json", "metrics.csv"
@@ -84,6 +85,10 @@ class TrainConfig:
     canonical_labels: bool = False
     """Relabel every training and validation target by the grid symmetry closest to the flat template
     (`estimator.template.canonical_labels`); the checkpoint records it as ``training.labels``."""
+    rotate_prob: float = 0.0
+    """Probability that a training sample is turned by 1 to 3 random quarter turns about the camera axis,
+    image and vertices together (`estimator.rotation`; WenbWa/TRTM trains with 90-degree turns); 0: off.
+    Needs a square image from a camera straight above the world origin."""
     max_train_samples: int | None = None
     """Use only the first this many training samples (quick runs); None: all."""
     max_val_samples: int | None = None
@@ -108,6 +113,8 @@ class TrainConfig:
         if self.epochs < 1 or self.batch_size < 2:
             raise ValueError(f"need epochs >= 1 and batch_size >= 2 (BatchNorm), got {self.epochs}, "
                              f"{self.batch_size}")
+        if not 0 <= self.rotate_prob <= 1:
+            raise ValueError(f"rotate_prob must lie in [0, 1], got {self.rotate_prob}")
         if not 0 <= self.cutout_prob <= 1 or self.cutout_count < 1:
             raise ValueError("cutout_prob must lie in [0, 1] and cutout_count be >= 1")
         lo, hi = self.cutout_size
@@ -193,6 +200,7 @@ def _tensorboard(out: Path) -> Any:
 
 def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth: np.ndarray,
                  vertices: np.ndarray, config: TrainConfig, epoch: int) -> float:
+    template = model.template.vertices
     rng = np.random.default_rng([config.seed, epoch])
     order = rng.permutation(len(depth))
     batches = [order[i:i + config.batch_size] for i in range(0, len(order), config.batch_size)]
@@ -203,11 +211,16 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
     bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not config.progress,
                leave=False, file=sys.stderr)
     for idx in bar:
-        x = depth[idx]  # fancy indexing copies, so cutout never touches the dataset
+        x, target = depth[idx], vertices[idx]  # fancy indexing copies: augmentation never touches the dataset
+        if config.rotate_prob > 0:
+            turns = rng.integers(1, 4, len(idx)) * (rng.random(len(idx)) < config.rotate_prob)
+            x, target = rotate_quarter_turns(x, target, turns)
+            if config.canonical_labels:  # a turned cloth is relabelled like any other target
+                target = canonical_labels(target, template)
         if config.cutout_prob > 0:
             cutout(x, rng, config.cutout_prob, config.cutout_count, config.cutout_size, model.fill_value)
         x = torch.from_numpy(x).to(config.device)
-        y = torch.from_numpy(vertices[idx]).to(config.device)
+        y = torch.from_numpy(np.ascontiguousarray(target)).to(config.device)
         with torch.autocast(torch.device(config.device).type, dtype=torch.bfloat16, enabled=config.bf16):
             pred = model(x)
         loss = l1_loss(pred.float(), y)
@@ -263,6 +276,8 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
         raise DatasetError(f"the train split of {config.data} has {len(depth)} samples; generate more")
     if vertices.shape[1] != int(manifest["grid_n"]) ** 2:
         raise DatasetError(f"{config.data}: vertices have V={vertices.shape[1]} but grid_n={manifest['grid_n']}")
+    if config.rotate_prob > 0:
+        check_rotatable(manifest.get("camera"))
     val_depth, val_vertices = _arrays(open_dataset(config.data, "val"), config.max_val_samples)
     model_config = model_config_for(config, manifest, depth)
     torch.manual_seed(config.seed)

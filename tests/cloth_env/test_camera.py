@@ -69,3 +69,30 @@ def test_project_inverts_backproject_and_in_view_finds_points_outside_the_image(
     half_width = description["pos"][2] * 64 / description["fx"]  # the table edge of the image (m)
     assert not in_view(np.array([[half_width + 0.01, 0.0, 0.0]]), description)
     assert not in_view(np.array([[0.0, 0.0, 2.0]]), description)  # behind the camera
+
+
+def test_a_quarter_turn_of_the_cloth_is_a_quarter_turn_of_its_depth_image(flat):
+    from cloth_env.camera import describe_camera
+    from estimator.rotation import check_rotatable, rotate_quarter_turns
+
+    sim, camera = flat
+    check_rotatable(describe_camera(sim.config.camera))
+    sim.grasp(0, (0.15, 0.05))  # an asymmetric heap, off centre
+    sim.move({0: (0.1, -0.05, 0.15)}, speed=0.5)
+    sim.release()
+    sim.settle(max_time=0.5)
+    vertices = sim.vertices()
+    depth = camera.render(sim.data)
+    for turns in (1, 2, 3):
+        want_depth, turned = rotate_quarter_turns(depth[None], vertices[None], np.array([turns]))
+        sim.set_state(turned[0])
+        got = camera.render(sim.data)
+        on_cloth = np.abs(got - got.max()) > 1e-3  # pixels that see the cloth, not the bare table
+        assert on_cloth.sum() > 200
+        error = np.abs(got - want_depth[0])[on_cloth]
+        # the same surface, pixel for pixel, but for a few pixels on steep fold edges, where the
+        # rasteriser's tie-breaking rule (not rotation-invariant) picks the neighbouring surface
+        assert np.median(error) < 1e-4 and np.mean(error > 2e-3) < 0.01
+    sim.reset()
+    with pytest.raises(ValueError, match="square image"):
+        check_rotatable(describe_camera(CameraConfig(width=160, height=128)))

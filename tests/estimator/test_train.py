@@ -72,3 +72,20 @@ def test_cli_train_then_evaluate_json(dataset_dir, tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["arch"] == "mlp" and result["split"] == "test"
     assert {"l1", "mve_cm", "mve_sym_cm"} <= set(result)
+
+
+def test_quarter_turn_augmentation_trains_and_refuses_a_camera_it_does_not_fit(dataset_dir, tmp_path):
+    import shutil
+
+    with pytest.raises(ValueError, match="straight above the origin"):  # the synthetic camera's axes differ
+        train(quick(dataset_dir, tmp_path / "refused", rotate_prob=0.5))
+    rotatable = tmp_path / "data"
+    shutil.copytree(dataset_dir, rotatable)
+    manifest = json.loads((rotatable / "manifest.json").read_text())
+    manifest["camera"]["world_from_camera"] = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]
+    (rotatable / "manifest.json").write_text(json.dumps(manifest))
+    plain = train(quick(rotatable, tmp_path / "plain", canonical_labels=True))
+    turned = train(quick(rotatable, tmp_path / "turned", canonical_labels=True, rotate_prob=1.0))
+    a, b = (json.loads(p.with_suffix(".json").read_text())["training"] for p in (plain, turned))
+    assert b["train_config"]["rotate_prob"] == 1.0
+    assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
