@@ -17,8 +17,8 @@ from estimator.template import TemplateGraph
 def bench_physics(cloth: ClothConfig, seconds: float = 1.0) -> dict[str, float]:
     """Steps/s and real-time factor while a one-point grasp holds the cloth up and drags it in a circle."""
     sim = ClothSim(cloth)
-    sim.grasp(0, (0.1, 0.1))
-    sim.move({0: (0.1, 0.1, 0.3)}, 0.5)  # warm-up: the cloth hangs
+    sim.grasp(0, (0.1, 0.0))
+    sim.move({0: (0.1, 0.0, 0.3)}, 0.5)  # warm-up: the cloth hangs where the circle starts
     dt, steps = sim.cloth.timestep, int(seconds / sim.cloth.timestep)
     start = time.perf_counter()
     for k in range(steps):

@@ -47,8 +47,12 @@ class GeneratorConfig:
     workspace: float = 0.2
     """Drag targets are clipped to |x|, |y| <= workspace, so the cloth stays near the table centre."""
     redraws: int = 10
-    """An action whose settled cloth has a vertex outside the camera image is undone and drawn again, up
-    to this many times (then the sequence ends), so every sample shows the whole cloth."""
+    """An action whose settled cloth has a vertex outside the camera image, or an edge longer than
+    ``max_settled_stretch``, is undone and drawn again, up to this many times (then the sequence ends),
+    so every sample shows the whole cloth."""
+    max_settled_stretch: float | None = 1.10
+    """Longest edge over its rest length that a settled sample may have; None: no limit. About 1 in 300
+    settled states has a fold pinched between layers with one edge over 1.10x (worst 1.13x in 300)."""
     speed: float = 0.5
     """Gripper speed while lifting and dragging."""
     settle_max_time: float = 2.0
@@ -111,13 +115,15 @@ def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> 
 def apply_action_in_view(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generator,
                          camera: dict[str, Any]) -> np.ndarray | None:
     """Draw and apply random actions until the settled cloth lies wholly inside the image of ``camera``
-    (a `describe_camera` dictionary), undoing each one that does not; return the kept action, or None
-    after ``1 + config.redraws`` failures (the cloth is then back in its state before the call)."""
+    (a `describe_camera` dictionary) with no edge over ``config.max_settled_stretch``, undoing each one
+    that fails; return the kept action, or None after ``1 + config.redraws`` failures (the cloth is then
+    back in its state before the call)."""
     before = sim.snapshot()
+    limit = np.inf if config.max_settled_stretch is None else config.max_settled_stretch
     for _ in range(1 + config.redraws):
         action = random_action(sim, config, rng)
         apply_action(sim, action, config)
-        if in_view(sim.vertices(), camera):
+        if in_view(sim.vertices(), camera) and sim.edge_stretch().max() <= limit:
             return action
         sim.restore(before)
     return None

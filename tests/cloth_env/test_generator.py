@@ -143,3 +143,23 @@ def test_bench_generation_reports_speed_and_settled_stretch():
     assert result["samples"] == 2 and result["samples_per_s_per_worker"] > 0
     assert result["simulated_s_per_sample"] > 0.5  # a lift, a drag and at least 0.2 s of settling
     assert 1.0 <= result["settled_edge_stretch_median"] <= result["settled_edge_stretch_max"] < 1.10
+
+
+def test_bench_physics_drags_the_hanging_cloth_in_a_circle_within_10_percent_stretch():
+    from cloth_env.bench import bench_physics
+    from cloth_env.config import ClothConfig
+
+    result = bench_physics(ClothConfig(), seconds=0.2)
+    assert result["steps_per_s"] > 0 and result["real_time_factor"] > 0
+    assert result["max_edge_stretch"] < 1.10
+
+
+def test_an_action_whose_settled_cloth_over_stretches_is_undone():
+    from cloth_env.camera import describe_camera
+    from cloth_env.generator import apply_action_in_view
+
+    config = GeneratorConfig(max_settled_stretch=1.0, redraws=1)  # no settled cloth is that taut
+    sim = ClothSim(config.scene)
+    before = sim.vertices()
+    assert apply_action_in_view(sim, config, np.random.default_rng(0), describe_camera(config.scene.camera)) is None
+    np.testing.assert_array_equal(sim.vertices(), before)
