@@ -213,9 +213,10 @@ class ClothSim:
 
         Noslip (hard friction, `ClothConfig.noslip_iterations`) stays off while the cloth falls or slides:
         until a window in which no vertex moved faster than ``noslip_speed`` m/s on average. Its hard
-        friction would pin the part that lands first while the rest still moves and pull edges long (the
-        worst settled edge of 48 generated samples: 1.11 to 1.14x rest with noslip from the release, 1.05
-        to 1.06x like this), and noslip steps cost more. From that window on it stays on, so a resting pile
+        friction would pin the part that lands first while the rest still moves and pull edges long (in six
+        runs of 32 to 48 generated samples, the median sample's longest edge fell from 1.030-1.041x rest
+        with noslip from the release to 1.022-1.027x like this), and noslip steps cost more (Newton needs
+        about twice the iterations after a noslip pass). From that window on it stays on, so a resting pile
         does not creep, and the cloth is only called at rest in a window with noslip on. ``None``: noslip on
         from the start (the behaviour before this option; the data of the README's tables).
 
