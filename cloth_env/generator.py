@@ -95,21 +95,9 @@ def random_action(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generat
 
 
 def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> float:
-    """Grasp, lift, drag, release and settle; return the settling time (simulated s).
-
-    A second hand whose pinch would share a vertex with the first hand's is dropped, and its row of
-    ``action`` set to NaN in place: one vertex held by two grippers that lift to the same height from
-    different heights is pulled two ways, and the edges around it stretch.
-    """
+    """Grasp, lift, drag, release and settle; return the settling time (simulated s)."""
     hands = [h for h in range(2) if np.isfinite(action[h, 0])]
-    grasp_points = {}
-    for h in hands:
-        vertex = sim.vertex_at(action[h, :2])
-        if h == 1 and 0 in grasp_points and np.intersect1d(sim.grid_neighbours(vertex), sim.grasped[0]).size:
-            action[1] = np.nan
-            continue
-        grasp_points[h] = sim.vertices()[sim.grasp_vertex(h, vertex)]
-    hands = list(grasp_points)
+    grasp_points = {h: sim.vertices()[sim.grasp(h, action[h, :2])] for h in hands}
     sim.move({h: (*grasp_points[h][:2], action[h, 2]) for h in hands}, config.speed)
     # Shorten the shared drag so that every hand's target stays inside the workspace.
     drag, ws = action[hands[0], 3:5].astype(np.float64), config.workspace
