@@ -238,7 +238,10 @@ def _load_state(config: TrainConfig, state_path: Path, fingerprint: str, model: 
     state = torch.load(state_path, map_location="cpu", weights_only=True)
     saved = json.loads(state["train_config"])
     now = json.loads(json.dumps(config.to_dict()))  # tuples -> lists, as saved
-    diff = sorted(k for k in now if k not in RESUME_FREE and saved.get(k) != now[k])
+    # an option added after the run started counts as its default there
+    defaults = json.loads(json.dumps({f.name: f.default for f in dataclasses.fields(TrainConfig)
+                                      if f.default is not dataclasses.MISSING}))
+    diff = sorted(k for k in now if k not in RESUME_FREE and saved.get(k, defaults.get(k)) != now[k])
     if diff:
         raise ValueError(f"cannot resume {config.out}: options {diff} differ from the interrupted run "
                          f"({ {k: saved.get(k) for k in diff} }); rerun with the same options, or use a new --out")
