@@ -89,3 +89,17 @@ def test_quarter_turn_augmentation_trains_and_refuses_a_camera_it_does_not_fit(d
     a, b = (json.loads(p.with_suffix(".json").read_text())["training"] for p in (plain, turned))
     assert b["train_config"]["rotate_prob"] == 1.0
     assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
+
+
+def test_a_run_saved_before_an_option_existed_resumes_with_that_option_at_its_default(dataset_dir, tmp_path):
+    config = quick(dataset_dir, tmp_path / "old")
+    train(config)
+    state_path = tmp_path / "old" / "train_state.pt"
+    state = torch.load(state_path, map_location="cpu", weights_only=True)
+    saved = json.loads(state["train_config"])
+    del saved["rotate_prob"]  # as written before the option was added
+    state["train_config"] = json.dumps(saved)
+    torch.save(state, state_path)
+    assert train(quick(dataset_dir, tmp_path / "old", resume=True)).name == "best.safetensors"
+    with pytest.raises(ValueError, match=r"options \['cutout_prob'\] differ"):  # a changed option still counts
+        train(quick(dataset_dir, tmp_path / "old", resume=True, cutout_prob=0.25))
