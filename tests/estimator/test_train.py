@@ -101,5 +101,5 @@ def test_a_run_saved_before_an_option_existed_resumes_with_that_option_at_its_de
     state["train_config"] = json.dumps(saved)
     torch.save(state, state_path)
     assert train(quick(dataset_dir, tmp_path / "old", resume=True)).name == "best.safetensors"
-    with pytest.raises(ValueError, match=r"options \['cutout_prob'\] differ"):  # a changed option still counts
-        train(quick(dataset_dir, tmp_path / "old", resume=True, cutout_prob=0.25))
+    with pytest.raises(ValueError, match=r"options \['seed'\] differ"):  # a changed option still counts
+        train(quick(dataset_dir, tmp_path / "old", resume=True, seed=1))
