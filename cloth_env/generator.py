@@ -95,10 +95,17 @@ def random_action(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generat
 
 
 def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> float:
-    """Grasp, lift, drag, release and settle; return the settling time (simulated s)."""
+    """Grasp, lift, drag, release and settle; return the settling time (simulated s).
+
+    With two hands, both rise by the same height, so that the higher one reaches ``lift_height`` and
+    they move as one rigid pair throughout: each hand holds its pinch of cloth at a fixed orientation, so
+    bringing two hands at different heights level would pull the cloth between two nearby pinches long
+    (to 1.20x rest in one action of a 32-sample probe run).
+    """
     hands = [h for h in range(2) if np.isfinite(action[h, 0])]
     grasp_points = {h: sim.vertices()[sim.grasp(h, action[h, :2])] for h in hands}
-    sim.move({h: (*grasp_points[h][:2], action[h, 2]) for h in hands}, config.speed)
+    rise = max(action[h, 2] for h in hands) - max(grasp_points[h][2] for h in hands)
+    sim.move({h: (*grasp_points[h][:2], grasp_points[h][2] + rise) for h in hands}, config.speed)
     # Shorten the shared drag so that every hand's target stays inside the workspace.
     drag, ws = action[hands[0], 3:5].astype(np.float64), config.workspace
     for h in hands:
@@ -107,7 +114,7 @@ def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> 
             end = start[axis] + drag[axis]
             if abs(end) > ws:
                 drag[axis] = np.clip(end, -ws, ws) - start[axis] if abs(start[axis]) <= ws else 0.0
-    sim.move({h: (*(grasp_points[h][:2] + drag), action[h, 2]) for h in hands}, config.speed)
+    sim.move({h: (*(grasp_points[h][:2] + drag), grasp_points[h][2] + rise) for h in hands}, config.speed)
     sim.release()
     return sim.settle(config.settle_max_time, config.settle_speed_tol, noslip_speed=config.settle_noslip_speed)
 
