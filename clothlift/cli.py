@@ -88,7 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--two-handed-share", type=float, default=0.2, help="share of two-handed actions")
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
     p.add_argument("--noslip-from-release", action="store_true",
-                   help="hard friction from the release on, as data made before 2026-12-15 (data/c1600)")
+                   help="hard friction from the release on, as the settling of data made before 2026-12-15")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_generate)
 
