@@ -73,6 +73,11 @@ class ClothSim:
         """Current vertex velocities, ``(V, 3)`` float32 m/s."""
         return self.data.qvel[self._dofs].reshape(-1, 3).astype(np.float32)
 
+    @property
+    def holding(self) -> bool:
+        """Whether either gripper holds the cloth."""
+        return any(len(g) for g in self.grasped)
+
     def gripper_positions(self) -> np.ndarray:
         """Gripper positions, ``(2, 3)`` float32 metres (idle grippers are parked at z = 2 m)."""
         return self.data.mocap_pos[self._grip_mocap].astype(np.float32)
@@ -172,8 +177,7 @@ class ClothSim:
         # Noslip makes friction hard. On a cloth held by a gripper, hard friction against the table or a
         # lower layer out-pulls the (soft) edge constraints and over-stretches the cloth, so it is only
         # used while nothing is held, where it stops a resting pile from creeping.
-        held = any(len(g) for g in self.grasped)
-        self.model.opt.noslip_iterations = 0 if held else self.cloth.noslip_iterations
+        self.model.opt.noslip_iterations = 0 if self.holding else self.cloth.noslip_iterations
 
     def move(self, targets: dict[int, np.ndarray], speed: float = 0.5, smooth: bool = False) -> float:
         """Move grippers in straight lines to world targets (m), simultaneously; return the time taken (s).
@@ -225,7 +229,7 @@ class ClothSim:
         """
         steps = max(1, int(round(window / self.cloth.timestep)))
         elapsed, before = 0.0, self.vertices()
-        sliding = noslip_speed is not None and not any(len(g) for g in self.grasped)
+        sliding = noslip_speed is not None and not self.holding
         try:
             while elapsed < max_time - 1e-9:
                 if sliding:
@@ -252,7 +256,7 @@ class ClothSim:
         holds the cloth, see `ClothConfig.held_substeps`); raise `SimulationUnstableError` if the state
         blows up."""
         k = self.cloth.held_substeps
-        if k > 1 and any(len(g) for g in self.grasped):
+        if k > 1 and self.holding:
             m = self.model
             m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / k, self._eq_timeconst / k
             try:
