@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import queue
-from typing import Any, Callable
+import signal
+import threading
+from contextlib import contextmanager
+from typing import Any, Callable, Iterator
 
 from tqdm import tqdm
 
@@ -16,6 +19,9 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
     Each process first calls ``initializer(*initargs, progress)``, where ``progress`` is a queue on which
     workers put a number of finished samples; the bar advances by them while the shards run.
 
+    A SIGTERM to this process stops the workers too (they would otherwise finish their current shard, a
+    minute or more of CPU, after the parent is gone); shards already written stay, so the same call resumes.
+
     Returns:
         The jobs' results, in completion order. A worker's exception is raised here.
     """
@@ -24,7 +30,7 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
     ctx = mp.get_context("spawn")  # MuJoCo's GL contexts and torch threads do not survive a fork
     progress = ctx.Queue()
     results = []
-    with ctx.Pool(min(workers, len(jobs)), initializer=initializer, initargs=(*initargs, progress)) as pool:
+    with _sigterm_as_exit(), ctx.Pool(min(workers, len(jobs)), initializer=initializer, initargs=(*initargs, progress)) as pool:
         pending = pool.imap_unordered(run, jobs)
         while len(results) < len(jobs):
             try:
@@ -39,3 +45,20 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
     while not progress.empty():
         bar.update(progress.get())
     return results
+
+
+@contextmanager
+def _sigterm_as_exit() -> Iterator[None]:
+    """Turn SIGTERM into `SystemExit` while the block runs, so that ``Pool.__exit__`` terminates the workers."""
+    if threading.current_thread() is not threading.main_thread():
+        yield  # signal handlers can only be set from the main thread
+        return
+
+    def _exit(signum: int, _frame: Any) -> None:
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, _exit)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -5,6 +5,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -91,6 +92,46 @@ def test_killed_generation_resumes_without_lost_or_duplicated_samples(reference,
     shorter = generate_dataset(out, SAMPLES - 1, SMALL, seed=3, show_progress=False)  # a prefix: no new work
     assert shorter["num_samples"] == SAMPLES - 1
     _assert_same(_arrays(reference)[:SAMPLES - 1], _arrays(out))
+
+
+def _spawned_children(pid):
+    """PIDs of the multiprocessing workers that ``pid`` spawned (from /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and b"spawn_main" in cmdline:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid):
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
+def test_sigterm_to_generation_stops_its_workers(tmp_path):
+    code = ("import sys; from cloth_env.generator import generate_dataset, GeneratorConfig as G;"
+            "generate_dataset(sys.argv[1], 8, G(shard_size=2, max_actions=2, lift_max=0.15), seed=3, workers=2,"
+            " show_progress=False)")
+    process = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "out")])
+    deadline, workers = time.time() + 120, []
+    while len(workers) < 2 and time.time() < deadline and process.poll() is None:
+        time.sleep(0.2)
+        workers = _spawned_children(process.pid)
+    assert len(workers) == 2, "the generation did not start two workers"
+    process.terminate()
+    assert process.wait(timeout=60) == 128 + signal.SIGTERM  # SIGTERM became a clean SystemExit
+    deadline = time.time() + 30
+    while any(_alive(w) for w in workers) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not any(_alive(w) for w in workers), "workers kept running after their parent got SIGTERM"
 
 
 def test_truncated_or_corrupted_shard_names_the_file(reference, tmp_path):
