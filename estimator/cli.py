@@ -30,7 +30,7 @@ def _train(args: argparse.Namespace) -> int:
         overrides["mlp_hidden"] = tuple(overrides["mlp_hidden"])
     given = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final,
              "seed": args.seed, "cutout_prob": args.cutout_prob, "cutout_count": args.cutout_count,
-             "rotate_prob": args.rotate_prob,
+             "rotate_prob": args.rotate_prob, "depth_noise_std": args.depth_noise_std,
              "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
              "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads}
     config = TrainConfig(data=args.data, out=args.out, model=args.model, preset=args.preset,
@@ -91,6 +91,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                    help="cutout rectangle side range, fractions of the image side [0.1 0.3]")
     p.add_argument("--rotate-prob", type=float,
                    help="probability of turning a training sample by random quarter turns about the camera axis [0]")
+    p.add_argument("--depth-noise-std", type=float,
+                   help="largest per-image std of Gaussian depth noise on training images, metres; 0: off [0]")
     p.add_argument("--max-samples", type=int, help="use only this many training samples [all]")
     p.add_argument("--canonical-labels", action="store_true",
                    help="relabel targets by the grid symmetry closest to the flat template (TRTM)")

@@ -39,6 +39,7 @@ from estimator.dataset import ClothDataset, DatasetError, open_dataset
 from estimator.inference import predict_batched
 from estimator.metrics import l1_loss, summary
 from estimator.model import EstimatorModel, ModelConfig, build_model, preset_config
+from estimator.noise import depth_noise
 from estimator.occlusion import cutout
 from estimator.rotation import check_rotatable, rotate_quarter_turns
 from estimator.template import canonical_labels
@@ -89,6 +90,10 @@ class TrainConfig:
     """Probability that a training sample is turned by 1 to 3 random quarter turns about the camera axis,
     image and vertices together (`estimator.rotation`; WenbWa/TRTM trains with 90-degree turns); 0: off.
     Needs a square image from a camera straight above the world origin."""
+    depth_noise_std: float = 0.0
+    """Largest standard deviation (m) of Gaussian pixel noise added to each training image after cutout
+    (`estimator.noise`; each image draws its own from [0, this]); 0: off. A real depth camera at the
+    default 1.4 m has a few mm."""
     max_train_samples: int | None = None
     """Use only the first this many training samples (quick runs); None: all."""
     max_val_samples: int | None = None
@@ -115,6 +120,8 @@ class TrainConfig:
                              f"{self.batch_size}")
         if not 0 <= self.rotate_prob <= 1:
             raise ValueError(f"rotate_prob must lie in [0, 1], got {self.rotate_prob}")
+        if self.depth_noise_std < 0:
+            raise ValueError(f"depth_noise_std must be >= 0 metres, got {self.depth_noise_std}")
         if not 0 <= self.cutout_prob <= 1 or self.cutout_count < 1:
             raise ValueError("cutout_prob must lie in [0, 1] and cutout_count be >= 1")
         lo, hi = self.cutout_size
@@ -219,6 +226,8 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
                 target = canonical_labels(target, template)
         if config.cutout_prob > 0:
             cutout(x, rng, config.cutout_prob, config.cutout_count, config.cutout_size, model.fill_value)
+        if config.depth_noise_std > 0:
+            depth_noise(x, rng, config.depth_noise_std)
         x = torch.from_numpy(x).to(config.device)
         y = torch.from_numpy(np.ascontiguousarray(target)).to(config.device)
         with torch.autocast(torch.device(config.device).type, dtype=torch.bfloat16, enabled=config.bf16):

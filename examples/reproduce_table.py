@@ -63,6 +63,8 @@ def main() -> None:
                         help="train on targets relabelled by the grid symmetry closest to the template")
     parser.add_argument("--rotate-prob", type=float, default=0.0,
                         help="quarter-turn augmentation probability of every row (estimator.rotation) [0]")
+    parser.add_argument("--depth-noise-std", type=float, default=0.0,
+                        help="largest per-image std (m) of Gaussian depth noise on training images [0]")
     parser.add_argument("--train-samples", type=int, default=None,
                         help="train on only the first N samples of the train split (learning curves) [all]")
     parser.add_argument("--runs", nargs="+", choices=list(RUNS), default=list(RUNS),
@@ -81,7 +83,7 @@ def main() -> None:
                                  epochs=args.epochs, lr=args.lr, lr_final=args.lr_final, cutout_prob=cutout,
                                  seed=args.seed, threads=args.threads, bf16=args.bf16,
                                  canonical_labels=args.canonical_labels, max_train_samples=args.train_samples,
-                                 rotate_prob=args.rotate_prob,
+                                 rotate_prob=args.rotate_prob, depth_noise_std=args.depth_noise_std,
                                  resume=(run / "train_state.pt").exists())
             checkpoint = train(config)  # a finished run returns at once
         elif finished(run, args.epochs):  # trained by another process: evaluate it, never train it here

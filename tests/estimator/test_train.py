@@ -91,6 +91,14 @@ def test_quarter_turn_augmentation_trains_and_refuses_a_camera_it_does_not_fit(d
     assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
 
 
+def test_training_with_depth_noise_records_it_and_trains_on_noisy_images(dataset_dir, tmp_path):
+    plain = train(quick(dataset_dir, tmp_path / "plain"))
+    noisy = train(quick(dataset_dir, tmp_path / "noisy", depth_noise_std=0.003))
+    a, b = (json.loads(p.with_suffix(".json").read_text())["training"] for p in (plain, noisy))
+    assert b["train_config"]["depth_noise_std"] == 0.003
+    assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
+
+
 def test_a_run_saved_before_an_option_existed_resumes_with_that_option_at_its_default(dataset_dir, tmp_path):
     config = quick(dataset_dir, tmp_path / "old")
     train(config)
