@@ -83,6 +83,11 @@ class TrainConfig:
     ent_coef: str = "auto_0.1"
     """SAC entropy coefficient: ``auto_X`` tunes it from X. Steps earn -1 to 0, so SB3's default start of 1.0
     lets the entropy bonus swamp the reward for thousands of updates."""
+    buffer_size: int = 0
+    """Replay buffer capacity (transitions); 0: ``timesteps``, the whole run, so no transition is ever
+    dropped (the same learning as SB3's default of 1,000,000 at these budgets). SB3 allocates the whole
+    buffer up front and pickles all of it into every checkpoint: 1M mesh observations (twice, obs and next
+    obs) are 10.6 GB. A resumed run keeps the capacity it started with."""
     checkpoint_every: int = 250
     """Save model, replay buffer and observation statistics to ``OUT/checkpoint/`` every this many steps."""
     resume: bool = False
@@ -139,7 +144,8 @@ def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50) -> dict
 
 def save_sac_checkpoint(model: Any, directory: Path) -> None:
     """Save ``model.zip``, ``replay_buffer.pkl`` and (if any) the ``VecNormalize`` statistics of an SB3
-    model into ``directory``; each file is written under a temporary name, then renamed into place."""
+    model into ``directory``. Every file is first written under a temporary name, and only then are they all
+    renamed into place, so a failed write (a full disk) leaves the previous checkpoint whole and consistent."""
     from cloth_env.policies import NORMALIZE_FILE
 
     directory.mkdir(parents=True, exist_ok=True)
@@ -148,9 +154,9 @@ def save_sac_checkpoint(model: Any, directory: Path) -> None:
     if normalize is not None:
         writers.append((NORMALIZE_FILE, lambda path: normalize.save(str(path))))
     for name, write in writers:
-        tmp = directory / f"tmp_{name}"
-        write(tmp)
-        tmp.replace(directory / name)
+        write(directory / f"tmp_{name}")
+    for name, _ in writers:
+        (directory / f"tmp_{name}").replace(directory / name)
 
 
 def _checkpoint_callback(directory: Path, every: int) -> Any:
@@ -207,7 +213,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
         model.set_env(venv)
         model.load_replay_buffer(checkpoint / "replay_buffer.pkl")
     else:
-        model = SAC("MlpPolicy", venv, learning_starts=config.learning_starts, batch_size=config.batch_size,
+        model = SAC("MlpPolicy", venv, buffer_size=config.buffer_size or config.timesteps,
+                    learning_starts=config.learning_starts, batch_size=config.batch_size,
                     gradient_steps=config.gradient_steps, gamma=config.gamma, learning_rate=config.learning_rate,
                     ent_coef=config.ent_coef, policy_kwargs={"net_arch": list(config.net_arch)}, seed=config.seed,
                     device="cpu", verbose=0)

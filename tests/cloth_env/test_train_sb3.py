@@ -18,6 +18,9 @@ def test_train_sb3_saves_evaluates_and_resumes_an_interrupted_run(small_kwargs, 
                  "checkpoint/replay_buffer.pkl", "checkpoint/vecnormalize.pkl"):
         assert (out / name).is_file(), name
     assert first["timesteps_done"] == 8 and not first["resumed"]
+    # the buffer holds the run, not SB3's default million transitions (10.6 GB per checkpoint at 21x21)
+    assert (out / "checkpoint" / "replay_buffer.pkl").stat().st_size < 1_000_000
+    assert not list((out / "checkpoint").glob("tmp_*"))
     assert first["evaluation"]["episodes"] == 2 and 0.0 <= first["success_rate"] <= 1.0
     episodes_before = len(train_sb3.read_monitor(out / "monitor"))
 
