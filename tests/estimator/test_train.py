@@ -111,3 +111,25 @@ def test_a_run_saved_before_an_option_existed_resumes_with_that_option_at_its_de
     assert train(quick(dataset_dir, tmp_path / "old", resume=True)).name == "best.safetensors"
     with pytest.raises(ValueError, match=r"options \['seed'\] differ"):  # a changed option still counts
         train(quick(dataset_dir, tmp_path / "old", resume=True, seed=1))
+
+
+def test_noise_robustness_example_reports_the_clean_error_and_more_with_noise(dataset_dir, tmp_path, monkeypatch,
+                                                                               capsys):
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    from estimator.evaluate import evaluate
+
+    checkpoint = train(quick(dataset_dir, tmp_path / "run"))
+    path = Path(__file__).resolve().parents[2] / "examples" / "noise_robustness.py"
+    spec = importlib.util.spec_from_file_location("noise_robustness", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.setattr(sys, "argv", ["noise_robustness.py", "--data", str(dataset_dir), "--checkpoints",
+                                      str(tmp_path / "run"), "--split", "val", "--stds", "0", "0.05"])
+    module.main()
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    clean = evaluate(checkpoint, dataset_dir, "val", levels=(0.0,), shapes=("rect",))["mve_sym_cm"]
+    assert row["mve_sym_cm_at_0mm"] == pytest.approx(clean, abs=1e-3)
+    assert row["mve_sym_cm_at_50mm"] != row["mve_sym_cm_at_0mm"]
