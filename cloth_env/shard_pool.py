@@ -30,7 +30,8 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
     ctx = mp.get_context("spawn")  # MuJoCo's GL contexts and torch threads do not survive a fork
     progress = ctx.Queue()
     results = []
-    with _sigterm_as_exit(), ctx.Pool(min(workers, len(jobs)), initializer=initializer, initargs=(*initargs, progress)) as pool:
+    pool_size = min(workers, len(jobs))
+    with _sigterm_as_exit(), ctx.Pool(pool_size, initializer=initializer, initargs=(*initargs, progress)) as pool:
         pending = pool.imap_unordered(run, jobs)
         while len(results) < len(jobs):
             try:
