@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import numpy as np
 
@@ -33,7 +34,7 @@ def main() -> None:
     depth, vertices, manifest = load_split(args.data, args.split)
     noise = np.random.default_rng(args.seed).standard_normal(depth.shape, dtype=np.float32)
     for path in args.checkpoints:
-        checkpoint = run_checkpoint(path) if not str(path).endswith((".safetensors", ".json")) else path
+        checkpoint = run_checkpoint(path) if Path(path).is_dir() else path  # a run directory, or a checkpoint
         est = open_for_data(checkpoint, manifest, depth, args.data)
         truth = est.in_labelling(vertices)
         row = {"checkpoint": str(checkpoint), "split": args.split, "samples": len(depth)}

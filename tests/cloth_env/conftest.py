@@ -3,11 +3,8 @@ untrained estimator checkpoint built with the estimator's own API (no training, 
 
 from __future__ import annotations
 
-import importlib.util
 import os
-import sys
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
@@ -66,16 +63,3 @@ def small_kwargs(env_files):
                     start_states=str(env_files["start_states"]), checkpoint=str(env_files["checkpoint"]),
                     render_width=48, render_height=40, **overrides)
     return kwargs
-
-
-@pytest.fixture(scope="session")
-def load_example():
-    """``load_example(name)``: the module ``examples/<name>.py`` (the examples are scripts, not a package)."""
-    def load(name: str) -> ModuleType:
-        path = Path(__file__).resolve().parents[2] / "examples" / f"{name}.py"
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module  # dataclasses look their module up
-        spec.loader.exec_module(module)
-        return module
-    return load

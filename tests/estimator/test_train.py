@@ -114,18 +114,13 @@ def test_a_run_saved_before_an_option_existed_resumes_with_that_option_at_its_de
 
 
 def test_noise_robustness_example_reports_the_clean_error_and_more_with_noise(dataset_dir, tmp_path, monkeypatch,
-                                                                               capsys):
-    import importlib.util
+                                                                               capsys, load_example):
     import sys
-    from pathlib import Path
 
     from estimator.evaluate import evaluate
 
     checkpoint = train(quick(dataset_dir, tmp_path / "run"))
-    path = Path(__file__).resolve().parents[2] / "examples" / "noise_robustness.py"
-    spec = importlib.util.spec_from_file_location("noise_robustness", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_example("noise_robustness")
     monkeypatch.setattr(sys, "argv", ["noise_robustness.py", "--data", str(dataset_dir), "--checkpoints",
                                       str(tmp_path / "run"), "--split", "val", "--stds", "0", "0.05"])
     module.main()
