@@ -3,7 +3,7 @@
 Encode, process, decode on the fixed template graph ``u`` (`TemplateGraph`), given a global image feature
 ``f`` of each sample. Edge ``k`` runs from sender ``j = senders[k]`` to receiver ``i = receivers[k]``::
 
-    h_i^0  = phi_v([u_i, f])                                   (3.1) node encoder (optionally [gamma(u_i), f])
+    h_i^0  = phi_v([u_i, f])                                   (3.1) node encoder
     e_ij^0 = phi_e([u_j - u_i, |u_j - u_i|])                   (3.2) edge encoder
     for l = 0 .. L-1:
       e_ij^{l+1} = e_ij^l + LN(psi_e([e_ij^l, h_i^l, h_j^l]))   (3.3) edge function
@@ -17,12 +17,6 @@ Encode, process, decode on the fixed template graph ``u`` (`TemplateGraph`), giv
 decoder predicts the offset of each vertex from its template position, in units of ``s = side / 2``; its
 last layer starts at zero, so an untrained network predicts the flat template. Inputs are scaled to
 O(1): ``u / s`` for node positions, displacements over the template's mean edge length.
-
-``position_frequencies = K > 0`` (not in the thesis; off by default) adds Fourier features of the template
-position to the node encoder's input, ``gamma(u) = [u / s, sin(2^k pi x / s), cos(2^k pi x / s), sin(2^k pi
-y / s), cos(2^k pi y / s) for k < K]`` (Tancik et al., 2020): a ReLU MLP of raw coordinates is slow to learn
-functions that vary quickly across the cloth, and here every vertex's output is such a function of its
-template position.
 
 Speed: the first linear layer of ``psi_e`` is split into ``W_e e + W_s h_j + W_r h_i``, with the node
 terms computed once per node and then gathered (V << E); the softmax is a vectorised scatter softmax;
@@ -81,17 +75,6 @@ def scatter_softmax(logits: torch.Tensor, index: torch.Tensor, num_nodes: int) -
     return ex / denom.index_select(1, index)
 
 
-def position_encoding(u: torch.Tensor, octaves: int) -> torch.Tensor:
-    """``[u, sin(2^k pi u_xy), cos(2^k pi u_xy) for k < octaves]`` of ``(V, 3)`` positions in O(1) units.
-
-    Returns ``(V, 3 + 4 * octaves)``; ``octaves = 0`` returns ``u`` itself.
-    """
-    if octaves == 0:
-        return u
-    angles = u[:, None, :2] * (torch.pi * 2.0 ** torch.arange(octaves, dtype=u.dtype))[:, None]  # (V, K, 2)
-    return torch.cat([u, angles.sin().flatten(1), angles.cos().flatten(1)], dim=1)
-
-
 class EdgeFunction(nn.Module):
     """``psi_e([e, h_i, h_j])`` with its first layer split into an edge term and two gathered node terms."""
 
@@ -145,8 +128,6 @@ class TemplateGAT(nn.Module):
         steps: number of message-passing updates ``L`` (15 in the thesis).
         mlp_layers: hidden layers of every MLP (MeshGraphNets uses 2).
         attention_hidden: hidden width of the attention-logit MLP ``psi_a``.
-        position_frequencies: octaves ``K`` of Fourier features of the template (x, y) in the node
-            encoder's input (0: the thesis' ``[u, f]``).
 
     Shapes:
         features: ``(B, feature_dim)``.
@@ -156,15 +137,13 @@ class TemplateGAT(nn.Module):
 
     def __init__(self, template: TemplateGraph, feature_dim: int, latent: int = 128,
                  edge_latent: int | None = None, steps: int = 15, mlp_layers: int = 1,
-                 attention_hidden: int = 32, position_frequencies: int = 0):
+                 attention_hidden: int = 32):
         super().__init__()
-        if steps < 1 or mlp_layers < 1 or position_frequencies < 0:
-            raise ValueError(f"steps and mlp_layers must be >= 1 and position_frequencies >= 0, got steps={steps}, "
-                             f"mlp_layers={mlp_layers}, position_frequencies={position_frequencies}")
+        if steps < 1 or mlp_layers < 1:
+            raise ValueError(f"steps and mlp_layers must be >= 1, got steps={steps}, mlp_layers={mlp_layers}")
         edge_latent = latent if edge_latent is None else edge_latent
         self.template_n, self.feature_dim, self.latent, self.edge_latent = template.n, feature_dim, latent, edge_latent
         self.steps, self.mlp_layers, self.attention_hidden = steps, mlp_layers, attention_hidden
-        self.position_frequencies = position_frequencies
         self.scale = template.side / 2
         u = torch.from_numpy(template.vertices)
         senders, receivers = (torch.from_numpy(template.edges[k].copy()) for k in range(2))
@@ -172,11 +151,10 @@ class TemplateGAT(nn.Module):
         dist = rel.norm(dim=-1, keepdim=True)
         edge_scale = dist.mean().clamp_min(1e-9)
         self.register_buffer("template", u, persistent=False)
-        self.register_buffer("node_position", position_encoding(u / self.scale, position_frequencies), persistent=False)
         self.register_buffer("senders", senders, persistent=False)
         self.register_buffer("receivers", receivers, persistent=False)
         self.register_buffer("edge_geometry", torch.cat([rel, dist], -1) / edge_scale, persistent=False)
-        self.node_pos_in = nn.Linear(self.node_position.shape[1], latent)
+        self.node_pos_in = nn.Linear(3, latent)
         self.node_feat_in = nn.Linear(feature_dim, latent, bias=False)
         self.node_rest = MLP(latent, latent, latent, mlp_layers - 1, layer_norm=True) if mlp_layers > 1 \
             else nn.Sequential(nn.Linear(latent, latent), nn.LayerNorm(latent))
@@ -196,7 +174,7 @@ class TemplateGAT(nn.Module):
 
     def encode(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Node and edge states ``h^0 (B, V, latent)``, ``e^0 (B, E, edge_latent)`` (eqs. 3.1, 3.2)."""
-        x = self.node_pos_in(self.node_position) + self.node_feat_in(features).unsqueeze(1)
+        x = self.node_pos_in(self.template / self.scale) + self.node_feat_in(features).unsqueeze(1)
         h = self.node_rest(torch.relu(x))
         e = self.edge_encoder(self.edge_geometry).expand(features.shape[0], -1, -1).contiguous()
         return h, e
@@ -230,4 +208,4 @@ class TemplateGAT(nn.Module):
     def extra_repr(self) -> str:
         return (f"n={self.template_n}, V={self.template.shape[0]}, E={self.senders.numel()}, "
                 f"feature_dim={self.feature_dim}, latent={self.latent}, edge_latent={self.edge_latent}, "
-                f"steps={self.steps}, mlp_layers={self.mlp_layers}, position_frequencies={self.position_frequencies}")
+                f"steps={self.steps}, mlp_layers={self.mlp_layers}")

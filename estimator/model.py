@@ -59,9 +59,6 @@ class ModelConfig:
     """Hidden layers of every GAT MLP."""
     attention_hidden: int = 32
     """Hidden width of the GAT's attention-logit MLP."""
-    position_frequencies: int = 0
-    """Octaves of Fourier features of the template position in the GAT's node encoder (0: the thesis'
-    raw ``[x, y, z, f]``; see `estimator.gat`)."""
     mlp_hidden: tuple[int, ...] = (1024, 1024)
     """Hidden widths of the baseline's MLP head."""
     depth_mean: float = 0.95
@@ -77,10 +74,9 @@ class ModelConfig:
         if self.encoder_depth not in RESNET_LAYOUTS:
             raise bad("encoder_depth", f"must be one of {sorted(RESNET_LAYOUTS)}")
         for name in ("grid_n", "image_height", "image_width", "encoder_width", "latent", "edge_latent",
-                     "message_steps", "mlp_layers", "attention_hidden", "position_frequencies"):
-            low = {"grid_n": 2, "position_frequencies": 0}.get(name, 1)
-            if not isinstance(getattr(self, name), int) or getattr(self, name) < low:
-                raise bad(name, f"must be an integer of at least {low}")
+                     "message_steps", "mlp_layers", "attention_hidden"):
+            if not isinstance(getattr(self, name), int) or getattr(self, name) < (2 if name == "grid_n" else 1):
+                raise bad(name, "must be a positive integer (grid_n >= 2)")
         if self.input_size is not None and self.input_size < 32:
             raise bad("input_size", "must be None or at least 32 pixels (the ResNet downsamples 32x)")
         if min(self.image_height, self.image_width) < 32 and self.input_size is None:
@@ -101,9 +97,7 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
-        """Rebuild from `to_dict` output; unknown or missing keys raise a ValueError naming them, except
-        fields added later (`ADDED_FIELDS`), which take the value that reproduces the older models."""
-        data = {**ADDED_FIELDS, **data}
+        """Rebuild from `to_dict` output; unknown or missing keys raise a ValueError naming them."""
         names = {f.name for f in dataclasses.fields(cls)}
         unknown, missing = sorted(set(data) - names), sorted(names - set(data))
         if unknown or missing:
@@ -119,9 +113,6 @@ class ModelConfig:
             raise ValueError(f"unknown model config field(s) {unknown}; valid fields are {names}")
         return dataclasses.replace(self, **changes)
 
-
-ADDED_FIELDS: dict[str, Any] = {"position_frequencies": 0}
-"""`ModelConfig` fields newer than some checkpoints, with the value those checkpoints were trained with."""
 
 PRESETS: dict[str, dict[str, Any]] = {
     # real time on a 2-core CPU (see README): narrow ResNet-18 on a 96x96 area-downsampled image,
@@ -171,8 +162,7 @@ class EstimatorModel(nn.Module):
         f = self.encoder.feature_dim
         if config.arch == "gat":
             self.head: nn.Module = TemplateGAT(self.template, f, config.latent, config.edge_latent,
-                                               config.message_steps, config.mlp_layers, config.attention_hidden,
-                                               config.position_frequencies)
+                                               config.message_steps, config.mlp_layers, config.attention_hidden)
         else:
             self.head = MLPHead(self.template, f, config.mlp_hidden)
 

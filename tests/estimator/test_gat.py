@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.gat import TemplateGAT, position_encoding, scatter_softmax
+from estimator.gat import TemplateGAT, scatter_softmax
 from estimator.template import TemplateGraph
 
 
@@ -74,28 +74,3 @@ def test_gradients_reach_every_parameter():
 def test_wrong_feature_size_is_refused():
     with pytest.raises(ValueError, match=r"\(B, 16\)"):
         make_gat(TemplateGraph(4))(torch.randn(2, 15))
-
-
-def test_position_encoding_holds_each_octave_of_x_and_y():
-    u = torch.tensor([[0.5, -0.25, 0.01], [-1.0, 1.0, 0.01]])
-    gamma = position_encoding(u, 3)
-    assert gamma.shape == (2, 3 + 4 * 3)
-    assert torch.equal(gamma[:, :3], u)
-    sines = gamma[:, 3:9].reshape(2, 3, 2)  # (V, octave, xy)
-    for k in range(3):
-        assert torch.allclose(sines[:, k], torch.sin(torch.pi * 2 ** k * u[:, :2]), atol=1e-6)
-    assert torch.equal(position_encoding(u, 0), u)
-
-
-def test_fourier_node_positions_change_the_encoder_input_only():
-    t = TemplateGraph(6, 0.5, 0.002)
-    torch.manual_seed(0)
-    gat = TemplateGAT(t, feature_dim=16, latent=32, edge_latent=16, steps=3, attention_hidden=8,
-                      position_frequencies=2).eval()
-    assert gat.node_pos_in.in_features == 3 + 4 * 2
-    assert len(gat.state_dict()) == len(make_gat(t).state_dict())
-    with torch.no_grad():
-        out = gat(torch.randn(2, 16))
-    assert out.shape == (2, 36, 3) and torch.isfinite(out).all()
-    with pytest.raises(ValueError, match="position_frequencies"):
-        TemplateGAT(t, feature_dim=16, position_frequencies=-1)

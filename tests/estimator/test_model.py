@@ -61,9 +61,3 @@ def test_bad_configs_are_refused_with_the_valid_names():
 def test_config_round_trips_through_a_dict():
     c = preset_config("default", "mlp", mlp_hidden=(64, 32))
     assert ModelConfig.from_dict(c.to_dict()) == c
-
-
-def test_a_config_from_before_position_frequencies_loads_as_the_thesis_encoder():
-    old = preset_config("default", "gat", position_frequencies=4).to_dict()
-    del old["position_frequencies"]
-    assert ModelConfig.from_dict(old).position_frequencies == 0
