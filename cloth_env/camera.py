@@ -9,6 +9,9 @@ import numpy as np
 from cloth_env.config import CameraConfig
 from cloth_env.gl_backend import DEBIAN_PACKAGES, RenderBackendError
 from cloth_env.scene import mujoco
+from estimator.projection import backproject, project
+
+__all__ = ["DepthCamera", "backproject", "describe_camera", "in_view", "project"]
 
 
 class DepthCamera:
@@ -84,36 +87,8 @@ def describe_camera(config: CameraConfig) -> dict[str, Any]:
             "znear": config.znear, "far": config.zfar}
 
 
-def project(points: np.ndarray, camera: dict[str, Any]) -> np.ndarray:
-    """Pixel coordinates ``(N, 2)`` (column u, row v; pixel centres at +0.5) of world points ``(N, 3)`` (m).
-
-    Points behind the camera get NaN. ``camera`` is a `describe_camera` dictionary.
-    """
-    rotation = np.asarray(camera["world_from_camera"])
-    local = (np.asarray(points, dtype=np.float64) - np.asarray(camera["pos"])) @ rotation
-    z = np.where(local[:, 2] > 0, local[:, 2], np.nan)
-    return np.stack([camera["fx"] * local[:, 0] / z + camera["cx"], camera["fy"] * local[:, 1] / z + camera["cy"]], -1)
-
-
 def in_view(points: np.ndarray, camera: dict[str, Any], margin_px: float = 1.0) -> bool:
     """Whether every world point ``(N, 3)`` (m) projects inside the image, ``margin_px`` from its border."""
     uv = project(points, camera)
     size = np.array([camera["width"], camera["height"]], dtype=np.float64)
     return bool(np.isfinite(uv).all() and (uv >= margin_px).all() and (uv <= size - margin_px).all())
-
-
-def backproject(depth: np.ndarray, camera: dict[str, Any]) -> np.ndarray:
-    """Back-project a planar depth image ``(H, W)`` (m) into world points ``(H * W, 3)`` (m).
-
-    Args:
-        depth: planar depth along the optical axis.
-        camera: a `DepthCamera.describe` dictionary (as stored in a dataset manifest).
-    """
-    h, w = depth.shape
-    if (h, w) != (camera["height"], camera["width"]):
-        raise ValueError(f"depth is {h}x{w} but the camera renders {camera['height']}x{camera['width']}")
-    v, u = np.mgrid[0:h, 0:w].astype(np.float64) + 0.5
-    z = depth.astype(np.float64)
-    local = np.stack([(u - camera["cx"]) * z / camera["fx"], (v - camera["cy"]) * z / camera["fy"], z], -1)
-    rotation = np.asarray(camera["world_from_camera"])
-    return (local.reshape(-1, 3) @ rotation.T + np.asarray(camera["pos"])).astype(np.float32)

@@ -17,8 +17,9 @@ import numpy as np
 from estimator.checkpoint import check_camera
 from estimator.dataset import open_dataset
 from estimator.inference import ClothStateEstimator, predict_batched
-from estimator.metrics import summary
+from estimator.metrics import per_vertex_error_sym, summary
 from estimator.occlusion import SHAPES, occlude
+from estimator.projection import visible_vertices
 
 LEVELS = (0.0, 0.10, 0.25, 0.40)
 
@@ -49,6 +50,29 @@ def open_for_data(checkpoint: str | os.PathLike, manifest: dict[str, Any], depth
     return est
 
 
+def visibility_errors(pred: np.ndarray, vertices: np.ndarray, depth: np.ndarray, manifest: dict[str, Any]
+                      ) -> dict[str, float] | None:
+    """``mve_sym`` split into the vertices the camera sees and those hidden under other layers.
+
+    Args:
+        pred, vertices: ``(N, V, 3)`` predicted and true positions (m).
+        depth: ``(N, H, W)`` the depth images (m) the truth was rendered to.
+        manifest: the dataset manifest (its ``camera`` and ``cloth_radius``).
+
+    Returns:
+        ``{"visible_fraction", "mve_sym_visible_cm", "mve_sym_hidden_cm"}``, or None when the manifest has
+        no camera or cloth radius.
+    """
+    camera, radius = manifest.get("camera"), manifest.get("cloth_radius")
+    if camera is None or radius is None:
+        return None
+    visible = visible_vertices(vertices, depth, camera, tolerance=2 * float(radius))
+    error = per_vertex_error_sym(pred, vertices) * 100
+    return {"visible_fraction": float(visible.mean()),
+            "mve_sym_visible_cm": float(error[visible].mean()) if visible.any() else float("nan"),
+            "mve_sym_hidden_cm": float(error[~visible].mean()) if (~visible).any() else float("nan")}
+
+
 def occluded_inputs(depth: np.ndarray, fraction: float, shape: str, fill: float, z0: float, seed: int = 0,
                     far: float | None = None) -> tuple[np.ndarray, float]:
     """The split's depth with ``fraction`` of each cloth erased, and the mean achieved fraction."""
@@ -76,19 +100,20 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         device: torch device.
 
     Returns:
-        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "labels": ..., "num_samples": N, ..., "occlusion":
-        {shape: {"10": {"l1", "mve_cm", "mve_sym_cm", "occluded_fraction"}, ...}}}``; the top-level metrics
-        are unoccluded.
+        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "labels": ..., "num_samples": N, ..., "visibility":
+        `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
+        "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded.
     """
     t0 = time.perf_counter()
     depth, vertices, manifest = load_split(data_dir, split, max_samples)
     est = open_for_data(checkpoint, manifest, depth, data_dir).to(device)
     vertices = est.in_labelling(vertices)
     far = manifest.get("camera", {}).get("far")
-    clean = summary(predict_batched(est.model, depth, batch_size, device), vertices)
+    pred = predict_batched(est.model, depth, batch_size, device)
+    clean = summary(pred, vertices)
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
                               "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
-                              "occlusion": {}}
+                              "visibility": visibility_errors(pred, vertices, depth, manifest), "occlusion": {}}
     for shape in shapes:
         result["occlusion"][shape] = {}
         for fraction in levels:
@@ -108,6 +133,10 @@ def format_table(result: dict[str, Any]) -> str:
         for level, m in per_level.items():
             lines.append(f"{shape + ' ' + level + '%':<14}{m['l1']:>10.4f}{m['mve_cm']:>10.2f}"
                          f"{m['mve_sym_cm']:>14.2f}{m['occluded_fraction']:>10.2f}")
+    if result.get("visibility"):
+        v = result["visibility"]
+        lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "
+                     f"of vertices the camera sees, {v['mve_sym_hidden_cm']:.2f} cm on those under other layers")
     return "\n".join(lines)
 
 

@@ -48,15 +48,22 @@ def per_sample_mve(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
     return (p - t).norm(dim=-1).mean(-1).cpu().numpy()
 
 
-def per_sample_mve_sym(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
-    """``(B,)`` mean Euclidean vertex error minimised over the 8 grid symmetries, metres."""
+def per_vertex_error_sym(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B, V)`` Euclidean error of each true vertex, metres, in the grid symmetry of the prediction that
+    has the least mean error for that sample (the labelling ``mve_sym`` scores)."""
     p, t = _pair(pred, true)
     n = math.isqrt(p.shape[1])
     if n * n != p.shape[1]:
         raise ValueError(f"mve_sym needs a square grid; V={p.shape[1]} is not a square number")
     perms = torch.from_numpy(grid_symmetries(n)).to(p.device)                     # (8, V)
-    relabelled = p[:, perms]                                                      # (B, 8, V, 3)
-    return (relabelled - t.unsqueeze(1)).norm(dim=-1).mean(-1).min(dim=1).values.cpu().numpy()
+    errors = (p[:, perms] - t.unsqueeze(1)).norm(dim=-1)                          # (B, 8, V)
+    best = errors.mean(-1).argmin(dim=1)                                          # (B,)
+    return errors[torch.arange(len(best)), best].cpu().numpy()
+
+
+def per_sample_mve_sym(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B,)`` mean Euclidean vertex error minimised over the 8 grid symmetries, metres."""
+    return per_vertex_error_sym(pred, true).mean(-1)
 
 
 def l1(pred: ArrayLike, true: ArrayLike) -> float:

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.metrics import l1, l1_loss, mve_cm, mve_sym_cm, per_sample_mve_sym, summary
+from estimator.metrics import l1, l1_loss, mve_cm, mve_sym_cm, per_sample_mve_sym, per_vertex_error_sym, summary
 from estimator.template import TemplateGraph
 
 
@@ -39,6 +39,18 @@ def test_mve_sym_never_exceeds_mve_and_is_per_sample():
     per = per_sample_mve_sym(pred, true)
     assert per.shape == (4,) and per[1] == pytest.approx(0.0, abs=1e-7)
     assert mve_sym_cm(pred, true) <= mve_cm(pred, true)
+
+
+def test_per_vertex_errors_are_those_of_the_best_symmetry():
+    rng = np.random.default_rng(1)
+    true = rng.normal(size=(3, 16, 3)).astype(np.float32)
+    pred = true + rng.normal(scale=0.1, size=true.shape).astype(np.float32)
+    pred[2] = true[2][np.arange(16).reshape(4, 4)[::-1].ravel()]  # sample 2: exact up to a mirror
+    errors = per_vertex_error_sym(pred, true)
+    assert errors.shape == (3, 16)
+    assert np.allclose(errors.mean(1), per_sample_mve_sym(pred, true))
+    assert np.allclose(errors[2], 0.0, atol=1e-7)
+    assert np.allclose(errors[0], np.linalg.norm(pred[0] - true[0], axis=-1), atol=1e-6)  # noise: identity wins
 
 
 def test_summary_keys_and_single_mesh_input():
