@@ -42,13 +42,13 @@ def test_shipped_checkpoint_fits_the_default_scene(path, fresh_samples):
     assert est.info["training"]["camera"] is not None
     depth, vertices = fresh_samples
     # Test-split mean 6.7 cm (GAT) / 6.9 cm (MLP); predicting the mean training shape gives 18.4 cm.
-    assert mve_cm(est.predict(depth), vertices) < 11.0  # 4.4 cm (GAT) and 4.7 cm (MLP) when written
+    assert mve_cm(est.predict(depth), vertices) < 11.0  # 6.9 cm (GAT) and 7.1 cm (MLP) in session 7
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])
 def test_shipped_checkpoint_tolerates_depth_camera_noise(path, fresh_samples):
-    """Trained with ``--depth-noise-std 0.004``: 4 mm of pixel noise costs little (before, checkpoints trained
-    on noiseless depth went from 4.4 to over 12 cm on these samples)."""
+    """Trained with ``--depth-noise-std 0.004``: 4 mm of pixel noise costs little (6.9 to 6.9 cm for the GAT;
+    the checkpoints shipped until session 6, trained on noiseless depth, went from 6.8 to 17.8 cm)."""
     est = ClothStateEstimator.from_checkpoint(path)
     depth, vertices = fresh_samples
     noisy = depth + 0.004 * np.random.default_rng(0).standard_normal(depth.shape, dtype=np.float32)
