@@ -113,12 +113,16 @@ class ClothEnv(gym.Env):
                  checkpoint: str | os.PathLike | None = None, scene: SceneConfig | dict | None = None,
                  start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
                  start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
-                 render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1):
+                 render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1,
+                 depth_noise_std: float = 0.0):
         if obs_mode not in OBS_MODES:
             raise ValueError(f"unknown obs_mode {obs_mode!r}; valid modes are {OBS_MODES}")
         if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(f"unknown render_mode {render_mode!r}; valid modes are {RENDER_MODES} or None")
+        if not depth_noise_std >= 0:
+            raise ValueError(f"depth_noise_std must be >= 0 metres, got {depth_noise_std!r}")
         self.obs_mode, self.render_mode = obs_mode, render_mode
+        self.depth_noise_std = float(depth_noise_std)
         if isinstance(scene, dict):
             scene = scene_from_dict(scene)
         if isinstance(start_generator, dict):
@@ -187,6 +191,8 @@ class ClothEnv(gym.Env):
             main = self.sim.vertices()
         else:
             depth = self.depth_image()
+            if self.depth_noise_std > 0:  # a real camera's pixel noise; drawn from the episode's seed
+                depth = depth + (self.depth_noise_std * self.np_random.standard_normal(depth.shape)).astype(np.float32)
             if self.obs_mode == "depth":
                 camera_z = self.scene.camera.position[2]
                 main = np.clip((camera_z - depth) / camera_z, 0.0, 1.0)
@@ -201,7 +207,8 @@ class ClothEnv(gym.Env):
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     def depth_image(self) -> np.ndarray:
-        """The observation camera's depth image ``(H, W)`` float32 metres (what the estimator sees)."""
+        """The observation camera's noiseless depth image ``(H, W)`` float32 metres (what the estimator sees,
+        before ``depth_noise_std``)."""
         with self._timer("render"):
             if self._camera is None:
                 self._camera = DepthCamera(self.sim.model, self.scene.camera)

@@ -81,7 +81,10 @@ class ClothLiftEnv(ClothEnv, EzPickle):
 
     ``mesh_estimated`` holds the estimator's prediction from the rendered depth image (checkpoint
     ``checkpoint``); ``mesh_true`` the simulator's vertices (privileged). Vertex ``(n // 2) * n + n // 2``
-    (220) is the cloth's centre, whatever the cloth's symmetry.
+    (220) is the cloth's centre, whatever the cloth's symmetry. ``depth_noise_std`` > 0 adds Gaussian
+    pixel noise of that standard deviation (m) to the rendered depth before it is estimated or observed,
+    like a real depth camera (the shipped estimator was trained with up to 4 mm); it is drawn from the
+    episode's random generator, so equal seeds still give equal episodes.
 
     | Index             | Observation (``depth``)                                          | Min  | Max | Unit |
     |-------------------|------------------------------------------------------------------|------|-----|------|
@@ -158,11 +161,13 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     | ``render_width``    | int             | 256               | ``render()`` image width (pixels)                  |
     | ``render_height``   | int             | 256               | ``render()`` image height (pixels)                 |
     | ``torch_threads``   | int or None     | 1                 | torch threads of the estimator (process-wide)      |
+    | ``depth_noise_std`` | float           | 0.0               | Gaussian pixel noise (m) on the observation depth  |
 
     ## Version History
     - v0: initial version. Unreleased, so changed in place on 2026-12-15: the held cloth is simulated in
       two substeps per 5 ms step (`ClothConfig.held_substeps`), and noslip waits until a released cloth
       slows down (`ClothSim.settle`); both change the physics, the start states and the speed (README).
+      Also 2026-12-15: ``depth_noise_std`` (default 0, unchanged observations).
     """
 
     def __init__(self, obs_mode: str = "mesh_estimated", action_mode: str = "pick_lift",
@@ -175,7 +180,8 @@ class ClothLiftEnv(ClothEnv, EzPickle):
                  picker_substeps: int = 10, grasp_reach: float = 0.02, scene: SceneConfig | dict | None = None,
                  start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
                  start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
-                 render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1):
+                 render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1,
+                 depth_noise_std: float = 0.0):
         arguments = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
         EzPickle.__init__(self, **arguments)  # pickling rebuilds the env from its arguments
         if action_mode not in ACTION_MODES:
@@ -195,7 +201,8 @@ class ClothLiftEnv(ClothEnv, EzPickle):
         super().__init__(obs_mode=obs_mode, render_mode=render_mode, checkpoint=checkpoint, scene=scene,
                          start_states=start_states, start_pool_size=start_pool_size,
                          start_pool_seed=start_pool_seed, start_yaw=start_yaw, start_generator=start_generator,
-                         render_width=render_width, render_height=render_height, torch_threads=torch_threads)
+                         render_width=render_width, render_height=render_height, torch_threads=torch_threads,
+                         depth_noise_std=depth_noise_std)
         self.action_mode = action_mode
         for name in ("height_cap", "pick_workspace", "lift_speed", "release_height", "hold_min_time", "hold_max_time",
                      "hold_speed_tol", "settle_max_time", "settle_speed_tol", "lift_threshold", "success_threshold",

@@ -95,6 +95,25 @@ def test_equal_seeds_give_equal_episodes(small_kwargs, action_mode):
     assert not np.array_equal(a[0], c[0])
 
 
+def test_depth_noise_perturbs_the_observed_depth_repeatably(small_kwargs):
+    def first_obs(seed, std):
+        env = ClothLiftEnv(**small_kwargs("depth", depth_noise_std=std))
+        obs, _ = env.reset(seed=seed)
+        clean = env.depth_image()
+        camera_z = env.scene.camera.position[2]
+        env.close()
+        return env.layout.split(obs)["depth"] * camera_z, (camera_z - clean).clip(0, camera_z)
+    noisy, clean_height = first_obs(3, 0.004)
+    again, _ = first_obs(3, 0.004)
+    plain, _ = first_obs(3, 0.0)
+    assert np.array_equal(noisy, again)                               # equal seeds, equal noise
+    assert np.allclose(plain, clean_height, atol=1e-6)                # 0: the noiseless image
+    inside = (clean_height > 0.02) & (clean_height < 1.0)             # pixels away from the [0, 1] clip
+    assert np.std(noisy[inside] - clean_height[inside]) == pytest.approx(0.004, rel=0.2)
+    with pytest.raises(ValueError, match="depth_noise_std"):
+        ClothLiftEnv(**small_kwargs("depth", depth_noise_std=-0.001))
+
+
 def test_reward_terms_sum_to_the_reward_and_a_success_terminates(small_kwargs):
     env = ClothLiftEnv(**small_kwargs("mesh_true", success_bonus=0.5))
     policy = TrueCentrePolicy(env)
