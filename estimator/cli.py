@@ -50,8 +50,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.threads is not None:
         torch.set_num_threads(args.threads)
 
+    from estimator.refine import RefineConfig
+
     result = evaluate(args.checkpoint, args.data, args.split, seed=args.seed, max_samples=args.max_samples,
-                      batch_size=args.batch_size, device=args.device)
+                      batch_size=args.batch_size, device=args.device,
+                      refine=RefineConfig(steps=args.refine_steps) if args.refine_steps else None)
     if args.figures:
         result["figures"] = [str(p) for p in write_figures(args.checkpoint, args.data, args.figures, args.split,
                                                            args.baseline, seed=args.seed)]
@@ -117,6 +120,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=64)
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: all cores)")
+    p.add_argument("--refine-steps", type=int, default=0, metavar="N",
+                   help="also score the predictions fitted to their depth images in N Adam steps "
+                        "(estimator.refine; 150 is the default fit, 0: off)")
     p.set_defaults(func=_evaluate)
 
 

@@ -20,6 +20,7 @@ from estimator.inference import ClothStateEstimator, predict_batched
 from estimator.metrics import per_vertex_error_sym, summary
 from estimator.occlusion import SHAPES, occlude
 from estimator.projection import visible_vertices
+from estimator.refine import RefineConfig, refine_to_depth
 
 LEVELS = (0.0, 0.10, 0.25, 0.40)
 
@@ -84,7 +85,8 @@ def occluded_inputs(depth: np.ndarray, fraction: float, shape: str, fill: float,
 
 def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: str = "test",
              levels: tuple[float, ...] = LEVELS, shapes: tuple[str, ...] = SHAPES, seed: int = 0,
-             max_samples: int | None = None, batch_size: int = 64, device: str = "cpu") -> dict[str, Any]:
+             max_samples: int | None = None, batch_size: int = 64, device: str = "cpu",
+             refine: RefineConfig | None = None) -> dict[str, Any]:
     """Metrics of a checkpoint on a dataset split.
 
     Args:
@@ -98,6 +100,8 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         max_samples: evaluate only the first this many samples.
         batch_size: inference batch size.
         device: torch device.
+        refine: also score the unoccluded predictions after `estimator.refine.refine_to_depth` (the result's
+            ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``).
 
     Returns:
         ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "labels": ..., "num_samples": N, ..., "visibility":
@@ -114,6 +118,15 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
                               "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
                               "visibility": visibility_errors(pred, vertices, depth, manifest), "occlusion": {}}
+    if refine is not None:
+        started = time.perf_counter()
+        refined = np.concatenate([refine_to_depth(pred[i:i + batch_size], depth[i:i + batch_size],
+                                                  manifest["camera"], est.model.template, refine)
+                                  for i in range(0, len(depth), batch_size)])
+        seconds = (time.perf_counter() - started) / len(depth)
+        result["refined"] = {**summary(refined, vertices), "visibility": visibility_errors(refined, vertices, depth,
+                                                                                           manifest),
+                             "seconds_per_sample": seconds}
     for shape in shapes:
         result["occlusion"][shape] = {}
         for fraction in levels:
@@ -137,6 +150,10 @@ def format_table(result: dict[str, Any]) -> str:
         v = result["visibility"]
         lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "
                      f"of vertices the camera sees, {v['mve_sym_hidden_cm']:.2f} cm on those under other layers")
+    if result.get("refined"):
+        r = result["refined"]
+        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, mve_sym {r['mve_sym_cm']:.2f} cm "
+                     f"({1000 * r['seconds_per_sample']:.0f} ms a sample)")
     return "\n".join(lines)
 
 

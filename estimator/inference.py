@@ -12,6 +12,7 @@ import torch
 from estimator.checkpoint import (CANONICAL, check_compatible, checkpoint_paths, label_convention,
                                   load_checkpoint)
 from estimator.model import EstimatorModel, ModelConfig
+from estimator.refine import RefineConfig, refine_to_depth
 from estimator.template import canonical_labels
 
 ASSETS_DIR = Path(__file__).resolve().parents[1] / "assets"
@@ -147,6 +148,18 @@ class ClothStateEstimator:
         with torch.inference_mode():
             out = self.model(x)
         return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
+
+    def predict_refined(self, depth: np.ndarray, config: RefineConfig | None = None) -> np.ndarray:
+        """`predict`, then fit each mesh to its depth image (`estimator.refine.refine_to_depth`, with the camera
+        the checkpoint was trained on): ``(H, W)`` or ``(B, H, W)`` float32 metres -> ``(B, V, 3)`` float32
+        metres. About 8 % less test error for the shipped GAT (README), at about 1.5 s a sample on one CPU core."""
+        camera = self.info.get("training", {}).get("camera")
+        if camera is None:
+            raise ValueError("this checkpoint records no training camera, which refinement needs to back-project "
+                             "the depth; use a checkpoint written by `clothlift train` on generated data")
+        depth = np.asarray(depth)
+        batch = depth[None] if depth.ndim == 2 else depth
+        return refine_to_depth(self.predict(batch), batch, camera, self.model.template, config)
 
     def predict_steps(self, depth: np.ndarray | torch.Tensor) -> np.ndarray:
         """``(L + 1, B, V, 3)`` float32 metres: the mesh decoded after the encoder and each GAT update."""
