@@ -44,3 +44,13 @@ def test_figures_are_written(dataset_dir, tmp_path):
     assert names == ["fig4_1_predictions.png", "fig4_3_gat_vs_mlp.png", "fig4_4_message_passing.png",
                      "fig4_5_occlusion.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_refined_predictions_are_scored_beside_the_raw_ones(dataset_dir, tmp_path):
+    from estimator.refine import RefineConfig
+
+    result = evaluate(checkpoint(tmp_path), dataset_dir, "test", levels=(0.0,), shapes=("rect",), max_samples=2,
+                      refine=RefineConfig(steps=5))
+    refined = result["refined"]
+    assert set(refined) >= {"l1", "mve_cm", "mve_sym_cm", "visibility", "seconds_per_sample"}
+    assert refined["mve_sym_cm"] != result["mve_sym_cm"] and "refined to the depth" in format_table(result)

@@ -72,3 +72,13 @@ def test_default_loads_the_shipped_checkpoint_or_says_how_to_make_it():
     else:
         with pytest.raises(FileNotFoundError, match="clothlift train"):
             ClothStateEstimator.default()
+
+
+def test_predict_refined_needs_the_training_camera(estimator, tmp_path):
+    with pytest.raises(ValueError, match="camera"):
+        estimator.predict_refined(depth(32, 40))
+    camera = {"width": 40, "height": 32, "fx": 38.6, "fy": 38.6, "cx": 20.0, "cy": 16.0, "pos": [0.0, 0.0, 1.4],
+              "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]}
+    with_camera = ClothStateEstimator(estimator.model, {"training": {"camera": camera}})
+    refined = with_camera.predict_refined(np.full((2, 32, 40), 1.39, np.float32))
+    assert refined.shape == (2, 25, 3) and refined.dtype == np.float32 and np.isfinite(refined).all()
