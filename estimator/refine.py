@@ -89,8 +89,7 @@ def refine_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: dict[str, A
     rotation = torch.tensor(camera["world_from_camera"], dtype=torch.float32)
     position = torch.tensor(camera["pos"], dtype=torch.float32)
     senders, receivers = (torch.from_numpy(template.edges[k].astype(np.int64)) for k in range(2))
-    rest = torch.from_numpy(np.linalg.norm(template.vertices[template.edges[0]] - template.vertices[template.edges[1]],
-                                           axis=-1).astype(np.float32))
+    rest = torch.from_numpy(template.rest_lengths.astype(np.float32))
     up = torch.tensor([0.0, 0.0, radius])
     batch = torch.arange(len(depth))[:, None]
     start = torch.from_numpy(np.asarray(vertices, dtype=np.float32))
@@ -103,8 +102,8 @@ def refine_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: dict[str, A
             local = (x - position) @ rotation                                       # camera frame
             col = (camera["fx"] * local[..., 0] / local[..., 2] + camera["cx"]).clamp(0, camera["width"] - 1)
             row = (camera["fy"] * local[..., 1] / local[..., 2] + camera["cy"]).clamp(0, camera["height"] - 1)
-            surface = seen[batch, row.long(), col.long()]                           # (B, V)
-            outside = bare[batch, row.long(), col.long()].float()                  # (B, V)
+            pixel = (batch, row.long(), col.long())                                 # each vertex's pixel
+            surface, outside = seen[pixel], bare[pixel].float()                     # (B, V) each
             free = (torch.relu(surface + radius - 0.002 - local[..., 2]).pow(2)
                     + outside * distance.min(1).values.pow(2)).mean(-1)
             length = (x[:, senders] - x[:, receivers]).norm(dim=-1)

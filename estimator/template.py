@@ -137,6 +137,12 @@ class TemplateGraph:
     def num_edges(self) -> int:
         return int(self.edges.shape[1])
 
+    @property
+    def rest_lengths(self) -> np.ndarray:
+        """``(E,)`` float32 length (m) of every edge of the flat template, in the order of ``edges``."""
+        senders, receivers = self.edges
+        return np.linalg.norm(self.vertices[senders] - self.vertices[receivers], axis=-1)
+
     def edge_stretch(self, vertices: np.ndarray) -> np.ndarray:
         """Length over rest length of every edge of a deformed mesh.
 
@@ -147,9 +153,8 @@ class TemplateGraph:
             ``(..., E)`` ratios (1 = rest length), in the order of ``edges``.
         """
         senders, receivers = self.edges
-        rest = np.linalg.norm(self.vertices[senders] - self.vertices[receivers], axis=-1)
         v = np.asarray(vertices)
-        return np.linalg.norm(v[..., senders, :] - v[..., receivers, :], axis=-1) / rest
+        return np.linalg.norm(v[..., senders, :] - v[..., receivers, :], axis=-1) / self.rest_lengths
 
     def symmetries(self) -> np.ndarray:
         """``(8, V)`` vertex permutations of the square grid's symmetries (see `grid_symmetries`)."""

@@ -29,9 +29,7 @@ def test_refinement_moves_a_misplaced_mesh_onto_the_observed_cloth():
     before = np.linalg.norm(guess - truth, axis=-1).mean()
     after = np.linalg.norm(refined - truth, axis=-1).mean()
     assert after < 0.5 * before, (before, after)
-    edges = np.linalg.norm(refined[template.edges[0]] - refined[template.edges[1]], axis=-1)
-    rest = np.linalg.norm(template.vertices[template.edges[0]] - template.vertices[template.edges[1]], axis=-1)
-    assert (edges / rest).max() < 1.15 and refined[:, 2].min() > 0.0  # the edge term is soft (5 % free)
+    assert template.edge_stretch(refined).max() < 1.15 and refined[:, 2].min() > 0.0  # the edge term is soft
 
 
 def test_zero_steps_return_the_prediction_and_bad_shapes_are_refused():
