@@ -87,6 +87,8 @@ class ResNetEncoder(nn.Module):
             stages.append(nn.Sequential(*blocks))
         self.stages = nn.Sequential(*stages)
         self.feature_dim = c_in
+        self.stage_channels = tuple(width * 2**k * block.expansion for k in range(len(counts)))
+        """Channels of each stage's output (strides 4, 8, 16, 32)."""
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -103,6 +105,16 @@ class ResNetEncoder(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.stages(self.stem(x)).mean(dim=(2, 3))
+
+    def stage_maps(self, x: torch.Tensor, count: int) -> tuple[list[torch.Tensor], torch.Tensor]:
+        """The first ``count`` stages' feature maps (``(B, stage_channels[k], H / 2**(k + 2), W / 2**(k + 2))``)
+        and the global feature ``(B, feature_dim)``, in one pass."""
+        x, maps = self.stem(x), []
+        for k, stage in enumerate(self.stages):
+            x = stage(x)
+            if k < count:
+                maps.append(x)
+        return maps, x.mean(dim=(2, 3))
 
     def extra_repr(self) -> str:
         return (f"depth={self.depth}, width={self.width}, in_channels={self.in_channels}, "

@@ -13,6 +13,12 @@ Encode, process, decode on the fixed template graph ``u`` (`TemplateGraph`), giv
       h_i^{l+1}  = h_i^l + LN(psi_v([h_i^l, m_i]))              (3.7) node function
     x_i = u_i + s * delta(h_i^L)                               (3.8) decoder
 
+Optional pixel-aligned node features (not in the thesis): given a ``sampler`` that returns image
+features ``g(x)`` ``(B, V, C)`` at points ``x`` ``(B, V, 3)``, the node encoder also gets ``g(u)`` at the template,
+``h_i^0 = phi_v([u_i, f, g_i(u)])``, and with ``resample_every = k`` the nodes look again at where they are
+now predicted to be before every ``k``-th update, ``h^l += W_l g(x^l)`` with ``x^l`` the decoded (detached)
+positions, in the manner of Pixel2Mesh's perceptual feature pooling.
+
 ``phi``, ``psi`` and ``delta`` are ReLU MLPs; the encoders end in LayerNorm, the decoder has none. The
 decoder predicts the offset of each vertex from its template position, in units of ``s = side / 2``; its
 last layer starts at zero, so an untrained network predicts the flat template. Inputs are scaled to
@@ -26,10 +32,15 @@ there is no Python loop over nodes, edges or samples, and no in-place op on a li
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import torch
 from torch import nn
 
 from estimator.template import TemplateGraph
+
+Sampler = Callable[[torch.Tensor], torch.Tensor]
+"""Pixel-aligned image features at points: ``(B, V, 3)`` metres -> ``(B, V, C)``."""
 
 
 class MLP(nn.Sequential):
@@ -128,19 +139,23 @@ class TemplateGAT(nn.Module):
         steps: number of message-passing updates ``L`` (15 in the thesis).
         mlp_layers: hidden layers of every MLP (MeshGraphNets uses 2).
         attention_hidden: hidden width of the attention-logit MLP ``psi_a``.
+        node_feature_dim: width ``C`` of the sampled pixel-aligned features (0: none, the thesis' model).
+        resample_every: with ``node_feature_dim``, sample again at the decoded positions before every
+            ``resample_every``-th update (0: only at the template).
 
     Shapes:
-        features: ``(B, feature_dim)``.
+        features: ``(B, feature_dim)``; sampler: ``(B, V, 3)`` metres -> ``(B, V, node_feature_dim)``.
         output: ``(B, V, 3)`` vertex positions in metres, world frame, template vertex order; with
         ``all_steps=True`` ``(L + 1, B, V, 3)``, the decoder applied to ``h^0 .. h^L``.
     """
 
     def __init__(self, template: TemplateGraph, feature_dim: int, latent: int = 128,
                  edge_latent: int | None = None, steps: int = 15, mlp_layers: int = 1,
-                 attention_hidden: int = 32):
+                 attention_hidden: int = 32, node_feature_dim: int = 0, resample_every: int = 0):
         super().__init__()
-        if steps < 1 or mlp_layers < 1:
-            raise ValueError(f"steps and mlp_layers must be >= 1, got steps={steps}, mlp_layers={mlp_layers}")
+        if steps < 1 or mlp_layers < 1 or resample_every < 0:
+            raise ValueError(f"steps and mlp_layers must be >= 1 and resample_every >= 0, got steps={steps}, "
+                             f"mlp_layers={mlp_layers}, resample_every={resample_every}")
         edge_latent = latent if edge_latent is None else edge_latent
         self.template_n, self.feature_dim, self.latent, self.edge_latent = template.n, feature_dim, latent, edge_latent
         self.steps, self.mlp_layers, self.attention_hidden = steps, mlp_layers, attention_hidden
@@ -156,6 +171,11 @@ class TemplateGAT(nn.Module):
         self.register_buffer("edge_geometry", torch.cat([rel, dist], -1) / edge_scale, persistent=False)
         self.node_pos_in = nn.Linear(3, latent)
         self.node_feat_in = nn.Linear(feature_dim, latent, bias=False)
+        self.node_feature_dim = node_feature_dim
+        self.resample_every = resample_every if node_feature_dim else 0
+        self.node_local_in = nn.Linear(node_feature_dim, latent, bias=False) if node_feature_dim else None
+        resamples = (steps - 1) // self.resample_every if self.resample_every else 0
+        self.resample_in = nn.ModuleList(nn.Linear(node_feature_dim, latent, bias=False) for _ in range(resamples))
         self.node_rest = MLP(latent, latent, latent, mlp_layers - 1, layer_norm=True) if mlp_layers > 1 \
             else nn.Sequential(nn.Linear(latent, latent), nn.LayerNorm(latent))
         self.edge_encoder = MLP(4, edge_latent, edge_latent, mlp_layers, layer_norm=True)
@@ -172,9 +192,11 @@ class TemplateGAT(nn.Module):
         nn.init.zeros_(self.decoder[-1].weight)
         nn.init.zeros_(self.decoder[-1].bias)
 
-    def encode(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def encode(self, features: torch.Tensor, sampler: Sampler | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Node and edge states ``h^0 (B, V, latent)``, ``e^0 (B, E, edge_latent)`` (eqs. 3.1, 3.2)."""
         x = self.node_pos_in(self.template / self.scale) + self.node_feat_in(features).unsqueeze(1)
+        if self.node_local_in is not None:
+            x = x + self.node_local_in(sampler(self.template.expand(features.shape[0], -1, -1)))
         h = self.node_rest(torch.relu(x))
         e = self.edge_encoder(self.edge_geometry).expand(features.shape[0], -1, -1).contiguous()
         return h, e
@@ -183,20 +205,26 @@ class TemplateGAT(nn.Module):
         """Vertex positions ``(B, V, 3)`` in metres from node states (eq. 3.8)."""
         return self.template + self.scale * self.decoder(h)
 
-    def forward(self, features: torch.Tensor, all_steps: bool = False, return_attention: bool = False
-                ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
+    def forward(self, features: torch.Tensor, sampler: Sampler | None = None, all_steps: bool = False,
+                return_attention: bool = False) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
         """Predict the mesh.
 
         Args:
             features: ``(B, feature_dim)`` image features.
+            sampler: pixel-aligned features at points; required when ``node_feature_dim > 0``, else None.
             all_steps: decode after the encoder and after every update: ``(L + 1, B, V, 3)``.
             return_attention: also return the ``L`` attention weight tensors, each ``(B, E)``.
         """
         if features.ndim != 2 or features.shape[1] != self.feature_dim:
             raise ValueError(f"features must have shape (B, {self.feature_dim}), got {tuple(features.shape)}")
-        h, e = self.encode(features)
+        if (sampler is None) != (self.node_feature_dim == 0):
+            raise ValueError("pass a pixel feature sampler exactly when the GAT has node_feature_dim > 0 "
+                             f"(it has {self.node_feature_dim})")
+        h, e = self.encode(features, sampler)
         decoded, attention = [self.decode(h)] if all_steps else [], []
-        for layer in self.layers:
+        for k, layer in enumerate(self.layers):
+            if self.resample_every and k and k % self.resample_every == 0:
+                h = h + self.resample_in[k // self.resample_every - 1](sampler(self.decode(h).detach()))
             h, e, alpha = layer(h, e, self.senders, self.receivers)
             if return_attention:
                 attention.append(alpha)
@@ -208,4 +236,5 @@ class TemplateGAT(nn.Module):
     def extra_repr(self) -> str:
         return (f"n={self.template_n}, V={self.template.shape[0]}, E={self.senders.numel()}, "
                 f"feature_dim={self.feature_dim}, latent={self.latent}, edge_latent={self.edge_latent}, "
-                f"steps={self.steps}, mlp_layers={self.mlp_layers}")
+                f"steps={self.steps}, mlp_layers={self.mlp_layers}, node_feature_dim={self.node_feature_dim}, "
+                f"resample_every={self.resample_every}")

@@ -22,9 +22,12 @@ from torch import nn
 from estimator.baseline import MLPHead
 from estimator.encoder import RESNET_LAYOUTS, ResNetEncoder
 from estimator.gat import TemplateGAT
+from estimator.projection import normalized_projection
 from estimator.template import TemplateGraph
 
 ARCHS = ("gat", "mlp")
+PIXEL_STAGES = 2
+"""Encoder stages (strides 4 and 8) whose feature maps the pixel-aligned node features sample."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,16 @@ class ModelConfig:
     """Depth normalisation mean in metres (fitted on the training data); also the cutout fill."""
     depth_std: float = 0.05
     """Depth normalisation standard deviation in metres (fitted on the training data)."""
+    pixel_features: int = 0
+    """GAT only: channels of pixel-aligned node features taken from each of the encoder's first
+    `PIXEL_STAGES` stages (1x1-projected, bilinearly sampled where a vertex projects into the image), plus
+    the normalised depth there; 0: the thesis' node input ``[u_i, f]`` only (`estimator.gat`)."""
+    pixel_resample_every: int = 0
+    """With pixel_features: sample again where the vertices are predicted to be before every this many
+    message-passing updates (0: only at the template)."""
+    pixel_projection: tuple[float, ...] | None = None
+    """Row-major 3x4 matrix from world ``(x, y, z, 1)`` (m) to homogeneous image coordinates in [-1, 1]
+    (`estimator.projection.normalized_projection` of the training data's camera); needed with pixel_features."""
 
     def __post_init__(self) -> None:
         def bad(name: str, rule: str) -> ValueError:
@@ -84,6 +97,17 @@ class ModelConfig:
         if self.cloth_side <= 0 or self.depth_std <= 0:
             raise bad("cloth_side" if self.cloth_side <= 0 else "depth_std", "must be positive")
         object.__setattr__(self, "mlp_hidden", tuple(int(w) for w in self.mlp_hidden))
+        if not isinstance(self.pixel_features, int) or self.pixel_features < 0:
+            raise bad("pixel_features", "must be a non-negative integer")
+        if self.pixel_features and self.arch != "gat":
+            raise bad("pixel_features", "pixel-aligned node features need arch 'gat' (the MLP has no nodes)")
+        if not isinstance(self.pixel_resample_every, int) or self.pixel_resample_every < 0:
+            raise bad("pixel_resample_every", "must be a non-negative integer")
+        if self.pixel_projection is not None:
+            object.__setattr__(self, "pixel_projection", tuple(float(v) for v in self.pixel_projection))
+        if self.pixel_features and (self.pixel_projection is None or len(self.pixel_projection) != 12):
+            raise bad("pixel_projection", "pixel_features needs the 12 numbers of the camera's 3x4 projection "
+                      "(train takes it from the dataset's camera)")
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -93,12 +117,16 @@ class ModelConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["mlp_hidden"] = list(self.mlp_hidden)
+        if self.pixel_projection is not None:
+            d["pixel_projection"] = list(self.pixel_projection)
         return d
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
-        """Rebuild from `to_dict` output; unknown or missing keys raise a ValueError naming them."""
+        """Rebuild from `to_dict` output; unknown or missing keys raise a ValueError naming them (fields
+        added later, `ADDED_FIELDS`, take their defaults when a checkpoint predates them)."""
         names = {f.name for f in dataclasses.fields(cls)}
+        data = {**{k: v for k, v in ADDED_FIELDS.items() if k not in data}, **data}
         unknown, missing = sorted(set(data) - names), sorted(names - set(data))
         if unknown or missing:
             raise ValueError(f"model config keys do not match this clothlift version: unknown {unknown}, "
@@ -112,6 +140,10 @@ class ModelConfig:
         if unknown:
             raise ValueError(f"unknown model config field(s) {unknown}; valid fields are {names}")
         return dataclasses.replace(self, **changes)
+
+
+ADDED_FIELDS: dict[str, Any] = {"pixel_features": 0, "pixel_resample_every": 0, "pixel_projection": None}
+"""Fields newer than the first checkpoints, with the value that reproduces those checkpoints' model."""
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -161,10 +193,18 @@ class EstimatorModel(nn.Module):
         self.encoder = ResNetEncoder(config.encoder_depth, config.encoder_width, in_channels=1)
         f = self.encoder.feature_dim
         if config.arch == "gat":
+            node_dim = PIXEL_STAGES * config.pixel_features + 1 if config.pixel_features else 0
             self.head: nn.Module = TemplateGAT(self.template, f, config.latent, config.edge_latent,
-                                               config.message_steps, config.mlp_layers, config.attention_hidden)
+                                               config.message_steps, config.mlp_layers, config.attention_hidden,
+                                               node_feature_dim=node_dim, resample_every=config.pixel_resample_every)
         else:
             self.head = MLPHead(self.template, f, config.mlp_hidden)
+        self.pixel_proj = nn.ModuleList(nn.Conv2d(c, config.pixel_features, 1)
+                                        for c in self.encoder.stage_channels[:PIXEL_STAGES]) \
+            if config.pixel_features else None
+        if config.pixel_features:
+            projection = torch.tensor(config.pixel_projection, dtype=torch.float32).reshape(3, 4)
+            self.register_buffer("pixel_projection", projection, persistent=False)
 
     @property
     def fill_value(self) -> float:
@@ -181,15 +221,32 @@ class EstimatorModel(nn.Module):
                               align_corners=None if shrink else False)
         return (x - self.config.depth_mean) / self.config.depth_std
 
-    def features(self, depth: torch.Tensor) -> torch.Tensor:
-        """Global image features ``(B, F)``."""
-        return self.encoder(self.preprocess(depth))
+    def features(self, depth: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Global image features ``(B, F)`` and the maps that pixel-aligned features sample (empty without
+        ``pixel_features``): the projected stage maps ``(B, pixel_features, h_k, w_k)`` and the normalised
+        depth ``(B, 1, s, s)``."""
+        x = self.preprocess(depth)
+        if self.pixel_proj is None:
+            return self.encoder(x), []
+        maps, f = self.encoder.stage_maps(x, PIXEL_STAGES)
+        return f, [proj(m) for proj, m in zip(self.pixel_proj, maps)] + [x]
+
+    def sample_pixels(self, maps: list[torch.Tensor], points: torch.Tensor) -> torch.Tensor:
+        """Bilinear samples of ``maps`` (from `features`) where ``points`` ``(B, V, 3)`` (m) project:
+        ``(B, V, PIXEL_STAGES * pixel_features + 1)``; points outside the image take the border's value."""
+        p = self.pixel_projection
+        hom = points @ p[:, :3].T + p[:, 3]
+        grid = (hom[..., :2] / hom[..., 2:].clamp_min(1e-6)).unsqueeze(1).to(maps[0].dtype)  # (B, 1, V, 2)
+        sampled = [F.grid_sample(m, grid.to(m.dtype), mode="bilinear", padding_mode="border", align_corners=False)
+                   for m in maps]
+        return torch.cat(sampled, dim=1).squeeze(2).transpose(1, 2)
 
     def forward(self, depth: torch.Tensor, all_steps: bool = False, return_attention: bool = False
                 ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
-        f = self.features(depth)
+        f, maps = self.features(depth)
         if isinstance(self.head, TemplateGAT):
-            return self.head(f, all_steps=all_steps, return_attention=return_attention)
+            sampler = (lambda points: self.sample_pixels(maps, points)) if maps else None
+            return self.head(f, sampler, all_steps=all_steps, return_attention=return_attention)
         if all_steps or return_attention:
             raise ValueError("all_steps and return_attention need a GAT model; this one is the MLP baseline")
         return self.head(f)

@@ -30,6 +30,18 @@ def project(points: np.ndarray, camera: dict[str, Any]) -> np.ndarray:
                     -1)
 
 
+def normalized_projection(camera: dict[str, Any]) -> np.ndarray:
+    """The ``(3, 4)`` matrix taking world ``(x, y, z, 1)`` (m) to homogeneous image coordinates in [-1, 1]
+    (torch's ``grid_sample`` convention with ``align_corners=False``: -1 and 1 are the image's outer edges).
+    Divide the first two rows' results by the third's (the depth, m)."""
+    rotation = np.asarray(camera["world_from_camera"], dtype=np.float64)
+    w, h = camera["width"], camera["height"]
+    intrinsics = np.array([[2 * camera["fx"] / w, 0.0, 2 * camera["cx"] / w - 1],
+                           [0.0, 2 * camera["fy"] / h, 2 * camera["cy"] / h - 1], [0.0, 0.0, 1.0]])
+    extrinsics = np.concatenate([rotation.T, -rotation.T @ np.asarray(camera["pos"], dtype=np.float64)[:, None]], 1)
+    return intrinsics @ extrinsics
+
+
 def backproject(depth: np.ndarray, camera: dict[str, Any]) -> np.ndarray:
     """Back-project a planar depth image ``(H, W)`` (m) into world points ``(H * W, 3)`` float32 (m)."""
     h, w = depth.shape

@@ -38,8 +38,9 @@ from estimator.checkpoint import AS_GENERATED, CANONICAL, checkpoint_paths, save
 from estimator.dataset import ClothDataset, DatasetError, open_dataset
 from estimator.inference import predict_batched
 from estimator.metrics import l1_loss, summary
-from estimator.model import EstimatorModel, ModelConfig, build_model, preset_config
+from estimator.model import PRESETS, EstimatorModel, ModelConfig, build_model, preset_config
 from estimator.noise import depth_noise
+from estimator.projection import normalized_projection
 from estimator.occlusion import cutout
 from estimator.rotation import check_rotatable, rotate_quarter_turns
 from estimator.template import canonical_labels
@@ -161,7 +162,13 @@ def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.nd
     if clash:
         raise ValueError(f"model_overrides {clash} contradict the data ({ {k: data_fields[k] for k in clash} }); "
                          "grid, cloth, image size and depth normalisation come from the dataset")
-    return preset_config(config.preset, config.model, **{**config.model_overrides, **data_fields})
+    fields = {**config.model_overrides, **data_fields}
+    if fields.get("pixel_features", PRESETS[config.preset].get("pixel_features", 0)) and \
+            fields.get("pixel_projection") is None:
+        if manifest.get("camera") is None:
+            raise ValueError(f"pixel_features needs the dataset's camera, but {config.data}'s manifest records none")
+        fields["pixel_projection"] = tuple(normalized_projection(manifest["camera"]).ravel())
+    return preset_config(config.preset, config.model, **fields)
 
 
 def machine_info(device: str) -> dict[str, Any]:

@@ -19,7 +19,11 @@ def saved(tmp_path, arch="gat", **overrides):
     return model, save_checkpoint(tmp_path / f"ckpt_{arch}", model, {"note": "test"})
 
 
-@pytest.mark.parametrize("arch, overrides", [("gat", {}), ("mlp", {}), ("mlp", {"mlp_hidden": ()})])
+PIXEL = {"pixel_features": 4, "pixel_resample_every": 1,  # a camera 1 m above the origin, looking down
+         "pixel_projection": (2.5, 0.0, 0.0, 0.0, 0.0, -2.5, 0.0, 0.0, 0.0, 0.0, -1.0, 1.0)}
+
+
+@pytest.mark.parametrize("arch, overrides", [("gat", {}), ("mlp", {}), ("mlp", {"mlp_hidden": ()}), ("gat", PIXEL)])
 def test_round_trip_gives_identical_predictions(tmp_path, arch, overrides):
     model, path = saved(tmp_path, arch, **overrides)  # mlp_hidden=(): the thesis code's one linear layer
     loaded, doc = load_checkpoint(path)

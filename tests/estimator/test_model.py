@@ -1,7 +1,10 @@
 import pytest
 import torch
 
+import numpy as np
+
 from estimator.model import ModelConfig, PRESETS, build_model, count_parameters, preset_config
+from estimator.projection import normalized_projection, project
 
 
 def tiny(**overrides) -> ModelConfig:
@@ -61,3 +64,64 @@ def test_bad_configs_are_refused_with_the_valid_names():
 def test_config_round_trips_through_a_dict():
     c = preset_config("default", "mlp", mlp_hidden=(64, 32))
     assert ModelConfig.from_dict(c.to_dict()) == c
+
+
+def top_down_camera(size: int = 32, height: float = 1.0) -> dict:
+    """A camera straight above the origin (the scene's orientation), seeing +-0.4 m at the table."""
+    f = size / 2 / (0.4 / height)
+    return {"width": size, "height": size, "fx": f, "fy": f, "cx": size / 2, "cy": size / 2, "pos": [0.0, 0.0, height],
+            "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]}
+
+
+def test_normalized_projection_matches_the_pinhole_model():
+    camera = top_down_camera()
+    camera["world_from_camera"] = [[1.0, 0.0, 0.0], [0.0, -0.8, 0.6], [0.0, -0.6, -0.8]]  # tilted works too
+    points = np.random.default_rng(0).uniform([-0.3, -0.3, 0.0], [0.3, 0.3, 0.2], (50, 3))
+    hom = np.concatenate([points, np.ones((50, 1))], -1) @ normalized_projection(camera).T
+    np.testing.assert_allclose((hom[:, :2] / hom[:, 2:] + 1) * 16, project(points, camera), atol=1e-9)
+
+
+def pixel_model(**overrides):
+    camera = top_down_camera()
+    return build_model(tiny(pixel_features=4, pixel_projection=tuple(normalized_projection(camera).ravel()),
+                            cloth_z0=0.005, depth_mean=1.0, depth_std=0.1, **overrides)).eval(), camera
+
+
+def test_pixel_features_see_the_depth_under_each_vertex():
+    model, camera = pixel_model()
+    template = model.template
+    depth = torch.ones(1, 32, 32)
+    u, v = np.floor(project(template.vertices[12], camera)).astype(int)  # the centre vertex's pixel
+    depth[0, v - 1:v + 2, u - 1:u + 2] = 0.9  # a 10 cm bump under the centre vertex only
+    with torch.no_grad():
+        f, maps = model.features(depth)
+        local = model.sample_pixels(maps, torch.from_numpy(template.vertices)[None])
+        assert f.shape == (1, model.encoder.feature_dim) and local.shape == (1, 25, 2 * 4 + 1)
+        assert local[0, 12, -1].item() == pytest.approx(-1.0, abs=1e-5)      # (0.9 - 1.0) / 0.1
+        assert torch.allclose(local[0, [0, 4, 20, 24], -1], torch.zeros(4))  # the corners see the table
+        moved = torch.from_numpy(template.vertices[[0]] * 0.0)[None]         # corner vertex moved to the centre
+        assert model.sample_pixels(maps, moved)[0, 0, -1].item() == pytest.approx(-1.0, abs=1e-5)
+        assert model(depth).shape == (1, 25, 3)
+
+
+def test_resampling_pixel_features_are_used_and_trainable():
+    torch.manual_seed(0)
+    model, _ = pixel_model(pixel_resample_every=1)  # tiny: 3 updates, so 2 resamples
+    assert len(model.head.resample_in) == 2
+    model.train()
+    for m in model.head.modules():  # make the decoder and resample weights non-zero, as after training
+        if isinstance(m, torch.nn.Linear):
+            torch.nn.init.normal_(m.weight, std=0.1)
+    loss = model(0.9 + 0.1 * torch.rand(2, 32, 32)).abs().mean()
+    loss.backward()
+    assert all(w.weight.grad.abs().sum() > 0 for w in model.head.resample_in)
+
+
+def test_pixel_features_need_a_gat_and_a_projection_and_old_configs_load_without_them():
+    with pytest.raises(ValueError, match="arch 'gat'"):
+        tiny(arch="mlp", pixel_features=4, pixel_projection=(0.0,) * 12)
+    with pytest.raises(ValueError, match="pixel_projection"):
+        tiny(pixel_features=4)
+    old = tiny().to_dict()
+    del old["pixel_features"], old["pixel_projection"], old["pixel_resample_every"]  # written before the option
+    assert ModelConfig.from_dict(old) == tiny()
