@@ -3,7 +3,8 @@
 Models are freshly initialised (speed does not depend on the weights) and timed in eval mode under
 ``torch.inference_mode`` with torch's default thread count; the figure reported is the median of the
 repeats after warm-up. Keys are ``{arch}_{preset}[_cuda]_batch1_ms``, ``..._batch1_hz`` and
-``..._batch{B}_samples_per_s``, plus ``gat_default_batch1_hz``, the number the real-time claim is about.
+``..._batch{B}_samples_per_s``, plus ``gat_default_batch1_hz``, the number the real-time claim is about;
+``gat_pixel_default_*`` is the GAT with pixel-aligned, re-sampled node features (`estimator.gat`).
 """
 
 from __future__ import annotations
@@ -15,7 +16,19 @@ from typing import Any
 import torch
 
 from estimator.model import build_model, count_parameters, preset_config
+from estimator.projection import normalized_projection
 from estimator.train import machine_info
+
+TOP_DOWN_CAMERA = {"width": 128, "height": 128, "fx": 154.5, "fy": 154.5, "cx": 64.0, "cy": 64.0, "pos": [0.0, 0.0, 1.4],
+                   "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]}
+"""The scene's default depth camera (1.4 m above the table, 45 degree field of view), for the
+pixel-aligned variant's projection."""
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    "gat": ("gat", {}), "mlp": ("mlp", {}),
+    "gat_pixel": ("gat", {"pixel_features": 16, "pixel_resample_every": 5,
+                          "pixel_projection": tuple(normalized_projection(TOP_DOWN_CAMERA).ravel())}),
+}
+"""Timed models: name -> (arch, model config overrides of the preset)."""
 
 
 def _median_seconds(fn, repeats: int, warmup: int = 3) -> float:
@@ -29,11 +42,11 @@ def _median_seconds(fn, repeats: int, warmup: int = 3) -> float:
     return sorted(times)[len(times) // 2]
 
 
-def time_model(arch: str, preset: str, device: str, repeats: int, batch: int, warmup: int = 3
-               ) -> dict[str, float]:
+def time_model(arch: str, preset: str, device: str, repeats: int, batch: int, warmup: int = 3,
+               overrides: dict[str, Any] | None = None) -> dict[str, float]:
     """Batch-1 latency and batch-``batch`` throughput of a freshly built model on ``device``."""
     torch.manual_seed(0)
-    model = build_model(preset_config(preset, arch)).to(device).eval()
+    model = build_model(preset_config(preset, arch, **(overrides or {}))).to(device).eval()
     h, w = model.config.image_size
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
 
@@ -74,9 +87,11 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
     devices = ["cpu"] + (["cuda"] if cuda else [])
     for device in devices:
         for preset, reps, b in runs:
-            for arch in ("gat", "mlp"):
-                tag = f"{arch}_{preset}" + ("_cuda" if device == "cuda" else "")
+            for name, (arch, overrides) in VARIANTS.items():
+                if name == "gat_pixel" and preset != "default":
+                    continue  # the variant is timed at the default size only
+                tag = f"{name}_{preset}" + ("_cuda" if device == "cuda" else "")
                 warmup = 3 if preset == "default" else 1
-                for key, value in time_model(arch, preset, device, reps, b, warmup).items():
+                for key, value in time_model(arch, preset, device, reps, b, warmup, overrides).items():
                     result[f"{tag}_{key}"] = value
     return result
