@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from estimator.projection import backproject
+from estimator.projection import backproject, normalized_projection
 from estimator.template import TemplateGraph
 
 
@@ -86,8 +86,8 @@ def refine_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: dict[str, A
     bare = torch.from_numpy(np.ascontiguousarray(depth >= camera_z - radius / 2 - 0.002))  # (B, H, W) table pixels
     weight = torch.tensor(has_points, dtype=torch.float32)                     # (B,)
     seen = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))     # (B, H, W)
-    rotation = torch.tensor(camera["world_from_camera"], dtype=torch.float32)
-    position = torch.tensor(camera["pos"], dtype=torch.float32)
+    projection = torch.tensor(normalized_projection(camera), dtype=torch.float32)  # (3, 4), to [-1, 1]
+    size = torch.tensor([camera["width"], camera["height"]], dtype=torch.float32)
     senders, receivers = (torch.from_numpy(template.edges[k].astype(np.int64)) for k in range(2))
     rest = torch.from_numpy(template.rest_lengths.astype(np.float32))
     up = torch.tensor([0.0, 0.0, radius])
@@ -99,12 +99,12 @@ def refine_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: dict[str, A
         for _ in range(config.steps):
             distance = torch.cdist(observed, x + up)                                # (B, P, V)
             data = distance.min(-1).values.pow(2).mean(-1)                          # (B,)
-            local = (x - position) @ rotation                                       # camera frame
-            col = (camera["fx"] * local[..., 0] / local[..., 2] + camera["cx"]).clamp(0, camera["width"] - 1)
-            row = (camera["fy"] * local[..., 1] / local[..., 2] + camera["cy"]).clamp(0, camera["height"] - 1)
-            pixel = (batch, row.long(), col.long())                                 # each vertex's pixel
+            hom = x @ projection[:, :3].T + projection[:, 3]                         # (B, V, 3)
+            z = hom[..., 2]                                                         # depth along the axis (m)
+            uv = ((hom[..., :2] / z.unsqueeze(-1) + 1) * size / 2).minimum(size - 1).clamp_min(0)
+            pixel = (batch, uv[..., 1].long(), uv[..., 0].long())                   # each vertex's pixel
             surface, outside = seen[pixel], bare[pixel].float()                     # (B, V) each
-            free = (torch.relu(surface + radius - 0.002 - local[..., 2]).pow(2)
+            free = (torch.relu(surface + radius - 0.002 - z).pow(2)
                     + outside * distance.min(1).values.pow(2)).mean(-1)
             length = (x[:, senders] - x[:, receivers]).norm(dim=-1)
             edge = torch.relu((length - rest).abs() - config.edge_tolerance * rest).pow(2).mean(-1)
