@@ -31,6 +31,7 @@ def _train(args: argparse.Namespace) -> int:
     given = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final,
              "seed": args.seed, "cutout_prob": args.cutout_prob, "cutout_count": args.cutout_count,
              "rotate_prob": args.rotate_prob, "depth_noise_std": args.depth_noise_std,
+             "resample_loss_weight": args.resample_loss_weight,
              "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
              "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads}
     config = TrainConfig(data=args.data, out=args.out, model=args.model, preset=args.preset,
@@ -96,6 +97,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                    help="probability of turning a training sample by random quarter turns about the camera axis [0]")
     p.add_argument("--depth-noise-std", type=float,
                    help="largest per-image std of Gaussian depth noise on training images, metres; 0: off [0]")
+    p.add_argument("--resample-loss-weight", type=float,
+                   help="pixel-resampling GAT: weight of the L1 loss of the meshes it re-samples at; 0: off [0]")
     p.add_argument("--max-samples", type=int, help="use only this many training samples [all]")
     p.add_argument("--canonical-labels", action="store_true",
                    help="relabel targets by the grid symmetry closest to the flat template (TRTM)")

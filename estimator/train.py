@@ -95,6 +95,10 @@ class TrainConfig:
     """Largest standard deviation (m) of Gaussian pixel noise added to each training image after cutout
     (`estimator.noise`; each image draws its own from [0, this]); 0: off. A real depth camera at the
     default 1.4 m has a few mm."""
+    resample_loss_weight: float = 0.0
+    """For a GAT with ``pixel_resample_every = k``: the L1 loss of the meshes decoded where its nodes
+    re-sample the image (after updates k, 2k, ...), times this, is added to the final mesh's; 0: the final
+    mesh only (eq. 3.9)."""
     max_train_samples: int | None = None
     """Use only the first this many training samples (quick runs); None: all."""
     max_val_samples: int | None = None
@@ -123,6 +127,8 @@ class TrainConfig:
             raise ValueError(f"rotate_prob must lie in [0, 1], got {self.rotate_prob}")
         if self.depth_noise_std < 0:
             raise ValueError(f"depth_noise_std must be >= 0 metres, got {self.depth_noise_std}")
+        if self.resample_loss_weight < 0:
+            raise ValueError(f"resample_loss_weight must be >= 0, got {self.resample_loss_weight}")
         if not 0 <= self.cutout_prob <= 1 or self.cutout_count < 1:
             raise ValueError("cutout_prob must lie in [0, 1] and cutout_count be >= 1")
         lo, hi = self.cutout_size
@@ -221,6 +227,8 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
     if len(batches) > 1 and len(batches[-1]) < 2:  # BatchNorm cannot train on one sample
         batches.pop()
     model.train()
+    every = model.config.pixel_resample_every if model.config.pixel_features else 0
+    looked = config.resample_loss_weight > 0 and every > 0 and every < model.config.message_steps
     total, count = 0.0, 0
     bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not config.progress,
                leave=False, file=sys.stderr)
@@ -238,12 +246,16 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
         x = torch.from_numpy(x).to(config.device)
         y = torch.from_numpy(np.ascontiguousarray(target)).to(config.device)
         with torch.autocast(torch.device(config.device).type, dtype=torch.bfloat16, enabled=config.bf16):
-            pred = model(x)
-        loss = l1_loss(pred.float(), y)
+            pred = model(x, all_steps=looked)  # (L + 1, B, V, 3) with the re-sampling loss, else (B, V, 3)
+        final = l1_loss(pred[-1].float() if looked else pred.float(), y)
+        loss = final
+        if looked:  # the meshes the nodes re-sample at: after updates k, 2k, ... (< L)
+            loss = loss + config.resample_loss_weight * torch.stack(
+                [l1_loss(p.float(), y) for p in pred[every:-1:every]]).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
-        total += loss.item() * len(idx)
+        total += final.item() * len(idx)
         count += len(idx)
         bar.set_postfix(l1=f"{total / count:.4f}")
     return total / max(count, 1)

@@ -91,6 +91,30 @@ def test_quarter_turn_augmentation_trains_and_refuses_a_camera_it_does_not_fit(d
     assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
 
 
+def test_a_pixel_feature_gat_takes_the_data_camera_and_trains_with_the_resampling_loss(dataset_dir, tmp_path):
+    import shutil
+
+    from estimator.checkpoint import load_checkpoint
+    from estimator.projection import normalized_projection
+
+    data = tmp_path / "data"
+    shutil.copytree(dataset_dir, data)
+    manifest = json.loads((data / "manifest.json").read_text())
+    manifest["camera"]["world_from_camera"] = [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]  # looking down
+    (data / "manifest.json").write_text(json.dumps(manifest))
+    pixel = {"pixel_features": 2, "pixel_resample_every": 1}
+    plain = train(quick(data, tmp_path / "plain", model_overrides=pixel))
+    looked = train(quick(data, tmp_path / "looked", model_overrides=pixel, resample_loss_weight=1.0))
+    model, doc = load_checkpoint(looked)
+    np.testing.assert_allclose(np.reshape(model.config.pixel_projection, (3, 4)),
+                               normalized_projection(manifest["camera"]), rtol=1e-6)
+    a, b = (json.loads(p.with_suffix(".json").read_text())["training"] for p in (plain, looked))
+    assert b["train_config"]["resample_loss_weight"] == 1.0
+    assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
+    with pytest.raises(ValueError, match="resample_loss_weight"):
+        quick(data, tmp_path / "bad", resample_loss_weight=-1.0)
+
+
 def test_training_with_depth_noise_records_it_and_trains_on_noisy_images(dataset_dir, tmp_path):
     plain = train(quick(dataset_dir, tmp_path / "plain"))
     noisy = train(quick(dataset_dir, tmp_path / "noisy", depth_noise_std=0.003))
