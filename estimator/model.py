@@ -1,7 +1,8 @@
 """The estimator model: its configuration, presets and the depth -> mesh network built from them.
 
 `EstimatorModel` is ``depth (B, H, W) metres -> resize -> normalise -> ResNet -> GAT or MLP head ->
-vertices (B, V, 3) metres``. Everything needed to rebuild it (architecture, template, image size, depth
+vertices (B, V, 3) metres``; with ``pixel_features`` the GAT also samples the ResNet's early feature maps
+where each vertex projects (`EstimatorModel.sample_pixels`). Everything needed to rebuild it (architecture, template, image size, depth
 normalisation) is in its frozen `ModelConfig`, which the checkpoint stores as JSON beside the weights.
 
 Depth normalisation is ``(depth - depth_mean) / depth_std`` with the mean and standard deviation fitted on
@@ -236,7 +237,7 @@ class EstimatorModel(nn.Module):
         ``(B, V, PIXEL_STAGES * pixel_features + 1)``; points outside the image take the border's value."""
         p = self.pixel_projection
         hom = points @ p[:, :3].T + p[:, 3]
-        grid = (hom[..., :2] / hom[..., 2:].clamp_min(1e-6)).unsqueeze(1).to(maps[0].dtype)  # (B, 1, V, 2)
+        grid = (hom[..., :2] / hom[..., 2:].clamp_min(1e-6)).unsqueeze(1)  # (B, 1, V, 2) in [-1, 1] inside the image
         sampled = [F.grid_sample(m, grid.to(m.dtype), mode="bilinear", padding_mode="border", align_corners=False)
                    for m in maps]
         return torch.cat(sampled, dim=1).squeeze(2).transpose(1, 2)
