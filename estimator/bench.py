@@ -25,7 +25,7 @@ TOP_DOWN_CAMERA = {"width": 128, "height": 128, "fx": 154.5, "fy": 154.5, "cx": 
 pixel-aligned variant's projection."""
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "gat": ("gat", {}), "mlp": ("mlp", {}),
-    "gat_pixel": ("gat", {"pixel_features": 16, "pixel_resample_every": 5,
+    "gat_pixel": ("gat", {"pixel_features": 16, "pixel_resample_every": 3,  # the shipped GAT
                           "pixel_projection": tuple(normalized_projection(TOP_DOWN_CAMERA).ravel())}),
 }
 """Timed models: name -> (arch, model config overrides of the preset)."""
