@@ -1,7 +1,7 @@
 """Test-time refinement: fit a predicted cloth mesh to the depth image it was predicted from.
 
-The network sees the depth image through one global feature, so its mesh is only roughly where the depth
-says the cloth is. `refine_to_depth` moves the vertices by gradient descent (Adam, batched over samples)
+A network that sees the depth image only through one global feature (the thesis' GAT, the MLP baselines)
+puts its mesh only roughly where the depth says the cloth is. `refine_to_depth` moves the vertices by gradient descent (Adam, batched over samples)
 on four terms, all in metres squared:
 
 - ``data``: each observed cloth point (a back-projected pixel above the table) lies on the mesh surface
@@ -13,7 +13,8 @@ on four terms, all in metres squared:
 - ``prior``: the vertices stay near the prediction; plus no vertex below the table.
 
 It does not change which vertex goes where (the labelling), only positions; on our test split it lowers
-the shipped GAT's test mve_sym by about 8 % (README).
+the thesis GAT's test mve_sym by about 8 %, and that of a GAT with pixel-aligned features (re-sampled
+every 5 updates) by 2.5 % (README).
 """
 
 from __future__ import annotations

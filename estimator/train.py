@@ -40,8 +40,8 @@ from estimator.inference import predict_batched
 from estimator.metrics import l1_loss, summary
 from estimator.model import PRESETS, EstimatorModel, ModelConfig, build_model, preset_config
 from estimator.noise import depth_noise
-from estimator.projection import normalized_projection
 from estimator.occlusion import cutout
+from estimator.projection import normalized_projection
 from estimator.rotation import check_rotatable, rotate_quarter_turns
 from estimator.template import canonical_labels
 
