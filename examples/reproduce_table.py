@@ -21,13 +21,15 @@ from cloth_env.generator import GeneratorConfig, generate_dataset
 from estimator.evaluate import evaluate
 from estimator.train import TrainConfig, run_checkpoint, train
 
-RUNS = {  # name: (model, cutout probability, model config overrides)
-    "gat": ("gat", 0.5, {}),
-    "mlp": ("mlp", 0.5, {}),                          # ours: hidden layers of 1,024 and 1,024
-    "mlp_linear": ("mlp", 0.5, {"mlp_hidden": ()}),   # the thesis code's baseline: one nn.Linear
-    "gat_nocutout": ("gat", 0.0, {}),
-    "gat_pixel": ("gat", 0.5, {"pixel_features": 16}),  # plus image features sampled under each template vertex
-    "gat_pixel_resample": ("gat", 0.5, {"pixel_features": 16, "pixel_resample_every": 5}),  # and where predicted
+RUNS = {  # name: (model, cutout probability, model config overrides, other TrainConfig fields)
+    "gat": ("gat", 0.5, {}, {}),
+    "mlp": ("mlp", 0.5, {}, {}),                          # ours: hidden layers of 1,024 and 1,024
+    "mlp_linear": ("mlp", 0.5, {"mlp_hidden": ()}, {}),   # the thesis code's baseline: one nn.Linear
+    "gat_nocutout": ("gat", 0.0, {}, {}),
+    "gat_pixel": ("gat", 0.5, {"pixel_features": 16}, {}),  # plus image features sampled under each template vertex
+    "gat_pixel_resample": ("gat", 0.5, {"pixel_features": 16, "pixel_resample_every": 5}, {}),  # and where predicted
+    # sampled again before every update, and the mesh decoded at each of those points trained too
+    "gat_pixel_every1": ("gat", 0.5, {"pixel_features": 16, "pixel_resample_every": 1}, {"resample_loss_weight": 1.0}),
 }
 
 
@@ -78,7 +80,7 @@ def main() -> None:
     if not args.data:
         generate_dataset(data, args.samples, GeneratorConfig(), seed=1, workers=args.workers)
     results = {}
-    for name, (model, cutout, overrides) in RUNS.items():
+    for name, (model, cutout, overrides, extras) in RUNS.items():
         run = out / name
         if name in args.runs:
             config = TrainConfig(data=str(data), out=str(run), model=model, model_overrides=overrides,
@@ -86,7 +88,7 @@ def main() -> None:
                                  seed=args.seed, threads=args.threads, bf16=args.bf16,
                                  canonical_labels=args.canonical_labels, max_train_samples=args.train_samples,
                                  rotate_prob=args.rotate_prob, depth_noise_std=args.depth_noise_std,
-                                 resume=(run / "train_state.pt").exists())
+                                 resume=(run / "train_state.pt").exists(), **extras)
             checkpoint = train(config)  # a finished run returns at once
         elif finished(run, args.epochs):  # trained by another process: evaluate it, never train it here
             checkpoint = run_checkpoint(run)
