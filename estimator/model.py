@@ -76,11 +76,6 @@ class ModelConfig:
     pixel_resample_every: int = 0
     """With pixel_features: sample again where the vertices are predicted to be before every this many
     message-passing updates (0: only at the template)."""
-    pixel_depth_residual: bool = False
-    """With pixel_features: one more sampled channel, how far the observed surface lies behind the point
-    along the camera ray, ``(depth seen at its pixel - its own depth) / depth_std``, clamped to +-5: about
-    0 where a point lies on the seen surface, negative where it is hidden, positive where it floats in
-    front of what the camera sees (which a correct mesh never does)."""
     pixel_projection: tuple[float, ...] | None = None
     """Row-major 3x4 matrix from world ``(x, y, z, 1)`` (m) to homogeneous image coordinates in [-1, 1]
     (`estimator.projection.normalized_projection` of the training data's camera); needed with pixel_features."""
@@ -109,8 +104,6 @@ class ModelConfig:
             raise bad("pixel_features", "pixel-aligned node features need arch 'gat' (the MLP has no nodes)")
         if not isinstance(self.pixel_resample_every, int) or self.pixel_resample_every < 0:
             raise bad("pixel_resample_every", "must be a non-negative integer")
-        if not isinstance(self.pixel_depth_residual, bool) or (self.pixel_depth_residual and not self.pixel_features):
-            raise bad("pixel_depth_residual", "must be a bool, and True only with pixel_features")
         if self.pixel_projection is not None:
             object.__setattr__(self, "pixel_projection", tuple(float(v) for v in self.pixel_projection))
         if self.pixel_features and (self.pixel_projection is None or len(self.pixel_projection) != 12):
@@ -150,8 +143,7 @@ class ModelConfig:
         return dataclasses.replace(self, **changes)
 
 
-ADDED_FIELDS: dict[str, Any] = {"pixel_features": 0, "pixel_resample_every": 0, "pixel_projection": None,
-                                "pixel_depth_residual": False}
+ADDED_FIELDS: dict[str, Any] = {"pixel_features": 0, "pixel_resample_every": 0, "pixel_projection": None}
 """Fields newer than the first checkpoints, with the value that reproduces those checkpoints' model."""
 
 
@@ -202,8 +194,7 @@ class EstimatorModel(nn.Module):
         self.encoder = ResNetEncoder(config.encoder_depth, config.encoder_width, in_channels=1)
         f = self.encoder.feature_dim
         if config.arch == "gat":
-            node_dim = PIXEL_STAGES * config.pixel_features + 1 + config.pixel_depth_residual \
-                if config.pixel_features else 0
+            node_dim = PIXEL_STAGES * config.pixel_features + 1 if config.pixel_features else 0
             self.head: nn.Module = TemplateGAT(self.template, f, config.latent, config.edge_latent,
                                                config.message_steps, config.mlp_layers, config.attention_hidden,
                                                node_feature_dim=node_dim, resample_every=config.pixel_resample_every)
@@ -243,21 +234,15 @@ class EstimatorModel(nn.Module):
 
     def sample_pixels(self, maps: list[torch.Tensor], points: torch.Tensor) -> torch.Tensor:
         """Bilinear samples of ``maps`` (from `features`) where ``points`` ``(B, V, 3)`` (m) project:
-        ``(B, V, PIXEL_STAGES * pixel_features + 1)``, plus the depth residual channel with
-        ``pixel_depth_residual``; points outside the image take the border's value. The projection runs in
-        float32 even under autocast (bfloat16 would round a 1.4 m depth to 8 mm)."""
+        ``(B, V, PIXEL_STAGES * pixel_features + 1)``; points outside the image take the border's value.
+        The projection runs in float32 even under autocast (bfloat16 rounds a 1.4 m depth to 8 mm)."""
         p = self.pixel_projection
         with torch.autocast(points.device.type, enabled=False):
             hom = points.float() @ p[:, :3].T + p[:, 3]
         grid = (hom[..., :2] / hom[..., 2:].clamp_min(1e-6)).unsqueeze(1)  # (B, 1, V, 2) in [-1, 1] inside the image
         sampled = [F.grid_sample(m, grid.to(m.dtype), mode="bilinear", padding_mode="border", align_corners=False)
                    for m in maps]
-        out = torch.cat(sampled, dim=1).squeeze(2).transpose(1, 2)
-        if not self.config.pixel_depth_residual:
-            return out
-        seen = out[..., -1].float() * self.config.depth_std + self.config.depth_mean  # metres, maps[-1] is the depth
-        residual = ((seen - hom[..., 2]) / self.config.depth_std).clamp(-5.0, 5.0)
-        return torch.cat([out, residual.unsqueeze(-1).to(out.dtype)], dim=-1)
+        return torch.cat(sampled, dim=1).squeeze(2).transpose(1, 2)
 
     def forward(self, depth: torch.Tensor, all_steps: bool = False, return_attention: bool = False
                 ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:

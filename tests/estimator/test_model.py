@@ -104,23 +104,6 @@ def test_pixel_features_see_the_depth_under_each_vertex():
         assert model(depth).shape == (1, 25, 3)
 
 
-def test_depth_residual_says_how_far_the_seen_surface_is_behind_a_point():
-    model, _ = pixel_model(pixel_depth_residual=True)  # camera 1 m above the table, depth_std 0.1 m
-    depth = torch.ones(1, 32, 32)                       # bare table everywhere
-    points = torch.tensor([[[0.0, 0.0, 0.0], [0.1, 0.0, 0.05], [0.0, 0.1, -0.03], [0.0, 0.0, 0.9]]])
-    with torch.no_grad():
-        _, maps = model.features(depth)
-        residual = model.sample_pixels(maps, points)[0, :, -1]
-    # on the table 0; 5 cm above it the surface is 5 cm behind (+0.5); 3 cm under it, in front (-0.3);
-    # 0.9 m up it is 9 std behind, clamped to 5
-    torch.testing.assert_close(residual, torch.tensor([0.0, 0.5, -0.3, 5.0]), atol=1e-4, rtol=0)
-    assert model.head.node_feature_dim == 2 * 4 + 2
-    with torch.no_grad():
-        assert model(depth).shape == (1, 25, 3)
-    with pytest.raises(ValueError, match="pixel_depth_residual"):
-        tiny(pixel_depth_residual=True)
-
-
 def test_resampling_pixel_features_are_used_and_trainable():
     torch.manual_seed(0)
     model, _ = pixel_model(pixel_resample_every=1)  # tiny: 3 updates, so 2 resamples
