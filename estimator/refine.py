@@ -1,8 +1,8 @@
 """Test-time refinement: fit a predicted cloth mesh to the depth image it was predicted from.
 
 A network that sees the depth image only through one global feature (the thesis' GAT, the MLP baselines)
-puts its mesh only roughly where the depth says the cloth is. `refine_to_depth` moves the vertices by gradient descent (Adam, batched over samples)
-on four terms, all in metres squared:
+puts its mesh only roughly where the depth says the cloth is. `refine_to_depth` moves the vertices by
+gradient descent (Adam, batched over samples) on four terms, all in metres squared:
 
 - ``data``: each observed cloth point (a back-projected pixel above the table) lies on the mesh surface
   (one cloth radius above the nearest vertex centre);

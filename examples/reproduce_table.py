@@ -1,14 +1,16 @@
 """Reproduce the thesis' Table 4.1 on our data, from scratch: GAT vs MLP baseline, plus the cutout ablation.
 
-Generates a dataset with `clothlift generate` defaults (or reuses ``--data``), trains the default GAT
-with cutout, our MLP baseline with cutout, the thesis code's one-layer baseline with cutout and the GAT
-without cutout (same data, epochs, schedule and seed), evaluates each on the test split (unoccluded and
-under 10/25/40 % occlusion) and writes ``OUT/table.md`` and ``OUT/table.json``. Every step resumes when
-rerun with the same arguments; ``--runs`` splits the rows over processes.
+Generates a dataset with `clothlift generate` defaults (or reuses ``--data``), trains the rows of `RUNS`
+(the default GAT with cutout, our MLP baseline with cutout, the thesis code's one-layer baseline with
+cutout, the GAT without cutout, and the GATs with pixel-aligned features; same data, epochs, schedule and
+seed), evaluates each on the test split (unoccluded and under 10/25/40 % occlusion) and writes
+``OUT/table.md`` and ``OUT/table.json``. Every step resumes when rerun with the same arguments; ``--runs``
+picks rows and splits them over processes.
 
     python examples/reproduce_table.py --out runs/table --samples 1600 --epochs 24 --lr 5e-4 --lr-final 5e-5 --bf16
 
-(the README's table: 30 min of generation with 2 workers, then about 80 min of training on 2 cores.)
+(the README's first table: 30 min of generation with 2 workers, then about 80 min of training on 2 cores for
+the first four rows; `gat_pixel_resample` and `gat_pixel_every1` took 37 and 44 min each on one core.)
 """
 
 from __future__ import annotations
