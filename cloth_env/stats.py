@@ -37,22 +37,24 @@ def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[st
         ``share_wrinkled``: share of samples with a vertex higher than ``lifted_threshold`` (m) above the
         table; ``overlap_pairs``: overlapping vertex pairs of different layers (see `layer_separation`);
         ``share_pairs_closer_than_radius``: of those, the share closer than one flex radius
-        (interpenetration: separated layers are about two radii apart); ``min_vertex_z_m`` and
-        height percentiles; ``share_in_view``: share of samples whose vertices all project inside the
-        image; ``max_edge_stretch_percentiles_50_90_100``: of each sample's longest mesh edge over its
-        rest length.
+        (interpenetration: separated layers are about two radii apart); ``min_vertex_z_m`` (the lowest
+        vertex centre), ``min_vertex_z_sample`` (its sample index, for ``clothlift show``) and
+        ``samples_below_radius`` (samples with a vertex centre more than one flex radius below the
+        table top); height percentiles; ``share_in_view``: share of samples whose vertices all project
+        inside the image; ``max_edge_stretch_percentiles_50_90_100``: of each sample's longest mesh edge
+        over its rest length, and ``max_edge_stretch_sample``, the sample with the longest.
     """
     n, radius = data.grid_n, float(data.manifest["cloth_radius"])
     spacing = float(data.manifest["cloth_side"]) / (n - 1)
     template = TemplateGraph(n, float(data.manifest["cloth_side"]))
     camera = data.manifest.get("camera")
-    heights, gaps, lowest, stretch, visible = [], [], np.inf, [], []
+    heights, lowest, gaps, stretch, visible = [], [], [], [], []
     for i in range(len(data)):
         v = data[i].vertices
         stretch.append(float(template.edge_stretch(v).max()))
         visible.append(camera is None or in_view(v, camera))
         heights.append(float(v[:, 2].max()))
-        lowest = min(lowest, float(v[:, 2].min()))
+        lowest.append(float(v[:, 2].min()))
         gaps.append(layer_separation(v, n, spacing))
     gaps_all = np.concatenate(gaps) if gaps else np.zeros(0)
     heights_arr = np.asarray(heights)
@@ -60,11 +62,14 @@ def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[st
         "samples": len(data),
         "share_wrinkled": float(np.mean(heights_arr > lifted_threshold + radius)),
         "max_height_m_percentiles_10_50_90": np.percentile(heights_arr, [10, 50, 90]).round(4).tolist(),
-        "min_vertex_z_m": lowest,
+        "min_vertex_z_m": min(lowest, default=np.inf),
+        "min_vertex_z_sample": int(np.argmin(lowest)) if lowest else None,
+        "samples_below_radius": int(np.sum(np.asarray(lowest) < -radius)),
         "overlap_pairs": int(len(gaps_all)),
         "share_samples_with_overlap": float(np.mean([len(g) > 0 for g in gaps])),
         "share_pairs_closer_than_radius": float(np.mean(gaps_all < radius)) if len(gaps_all) else 0.0,
         "median_layer_gap_m": float(np.median(gaps_all)) if len(gaps_all) else None,
         "share_in_view": float(np.mean(visible)),
         "max_edge_stretch_percentiles_50_90_100": np.percentile(stretch, [50, 90, 100]).round(4).tolist(),
+        "max_edge_stretch_sample": int(np.argmax(stretch)) if stretch else None,
     }

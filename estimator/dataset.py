@@ -95,7 +95,7 @@ def write_shard(path: Path, arrays: dict[str, np.ndarray]) -> None:
     if missing:
         raise ValueError(f"shard {path} is missing arrays {sorted(missing)}")
     n = len(arrays["depth"])
-    for key, dtype in SHARD_KEYS.items():
+    for key in SHARD_KEYS:
         if len(arrays[key]) != n:
             raise ValueError(f"shard {path}: '{key}' has {len(arrays[key])} rows, 'depth' has {n}")
     path = Path(path)

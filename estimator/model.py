@@ -23,7 +23,6 @@ from torch import nn
 from estimator.baseline import MLPHead
 from estimator.encoder import RESNET_LAYOUTS, ResNetEncoder
 from estimator.gat import TemplateGAT
-from estimator.projection import normalized_projection
 from estimator.template import TemplateGraph
 
 ARCHS = ("gat", "mlp")

@@ -15,6 +15,7 @@ from cloth_env.camera import DepthCamera
 from cloth_env.sim import ClothSim
 from cloth_env.stats import dataset_stats, layer_separation
 from estimator.dataset import DatasetError, open_dataset
+from estimator.template import TemplateGraph
 
 SMALL = GeneratorConfig(shard_size=2, max_actions=2, lift_max=0.15)
 SAMPLES = 5  # 3 shards: 2 + 2 + 1
@@ -58,7 +59,11 @@ def test_samples_hold_settled_wrinkled_states(reference):
     assert 1.2 < sample.depth.min() < 1.4 and sample.depth.max() <= 1.4 + 1e-6
     assert max(float(data[i].vertices[:, 2].max()) for i in range(len(data))) > 0.014
     stats = dataset_stats(data)
-    assert stats["samples"] == SAMPLES and stats["min_vertex_z_m"] > -0.004
+    assert stats["samples"] == SAMPLES and stats["min_vertex_z_m"] > -0.004 and stats["samples_below_radius"] == 0
+    lowest, longest = stats["min_vertex_z_sample"], stats["max_edge_stretch_sample"]
+    assert data[lowest].vertices[:, 2].min() == stats["min_vertex_z_m"]
+    assert TemplateGraph(data.grid_n, 0.5).edge_stretch(data[longest].vertices).max() == pytest.approx(
+        stats["max_edge_stretch_percentiles_50_90_100"][2], abs=1e-4)
     assert stats["share_in_view"] == 1.0 and 1.0 < stats["max_edge_stretch_percentiles_50_90_100"][2] < 1.10
 
 
