@@ -109,11 +109,12 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar or per-epoch lines")
     p.set_defaults(func=_train)
 
-    p = subparsers.add_parser("evaluate", help="l1 / mve / mve_sym of a checkpoint, clean and occluded",
+    p = subparsers.add_parser("evaluate", help="l1 / mve / mve_sym / chamfer of a checkpoint, clean and occluded",
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--checkpoint", required=True, help="CKPT.safetensors (with CKPT.json beside it)")
     p.add_argument("--data", required=True, help="dataset directory")
-    p.add_argument("--split", choices=("train", "val", "test"), default="test")
+    p.add_argument("--split", choices=("train", "val", "test", "all"), default="test",
+                   help="'all': every sample (a dataset no model was trained on)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.add_argument("--figures", metavar="DIR", default=None, help="write the thesis' figures 4.1-4.5 here")
     p.add_argument("--baseline", metavar="CKPT", default=None,

@@ -1,4 +1,4 @@
-"""Evaluation: ``l1``, ``mve_cm`` and ``mve_sym_cm`` on a split, clean and under occlusion.
+"""Evaluation: ``l1``, ``mve_cm``, ``mve_sym_cm`` and ``chamfer_cm`` on a split, clean and under occlusion.
 
 Occlusion erases 10, 25 and 40% of each image's cloth area (`estimator.occlusion`) with one rectangle or
 one non-rectangular blob, filled like training cutout (the model's depth mean). Masks are repeatable: the
@@ -32,8 +32,9 @@ def cloth_threshold(z0: float) -> float:
 
 def load_split(data_dir: str | os.PathLike, split: str, max_samples: int | None = None
                ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """Depth ``(N, H, W)``, vertices ``(N, V, 3)`` (float32 metres) and the manifest of a split."""
-    dataset = open_dataset(data_dir, split)
+    """Depth ``(N, H, W)``, vertices ``(N, V, 3)`` (float32 metres) and the manifest of a split (``"all"``:
+    every sample, e.g. of a dataset that no model was trained on)."""
+    dataset = open_dataset(data_dir, None if split == "all" else split)
     if max_samples is not None:
         dataset.indices = dataset.indices[:max_samples]
     depth, vertices = dataset.arrays()
@@ -92,7 +93,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     Args:
         checkpoint: ``<stem>.safetensors`` / ``.json`` / ``<stem>``.
         data_dir: dataset directory; its template and image size must match the checkpoint.
-        split: ``"train"``, ``"val"`` or ``"test"``. The truth is compared in the checkpoint's vertex
+        split: ``"train"``, ``"val"``, ``"test"`` or ``"all"``. The truth is compared in the checkpoint's vertex
             labelling (`ClothStateEstimator.labels`); ``mve_sym_cm`` does not depend on it.
         levels: occluded fractions of the cloth's image area.
         shapes: occluder shapes, ``"rect"`` and/or ``"blob"``.
@@ -104,9 +105,10 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
             ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``).
 
     Returns:
-        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "labels": ..., "num_samples": N, ..., "visibility":
-        `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
-        "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded.
+        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "chamfer_cm": cm, "labels": ..., "num_samples": N, ...,
+        "visibility": `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
+        "chamfer_cm", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded
+        (`estimator.metrics`).
     """
     t0 = time.perf_counter()
     depth, vertices, manifest = load_split(data_dir, split, max_samples)
@@ -141,11 +143,12 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
 def format_table(result: dict[str, Any]) -> str:
     """A plain-text table of an `evaluate` result."""
     lines = [f"{result['arch']} on {result['data']} [{result['split']}], {result['num_samples']} samples",
-             f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'occluded':>10}"]
+             f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'chamfer (cm)':>14}"
+             f"{'occluded':>10}"]
     for shape, per_level in result["occlusion"].items():
         for level, m in per_level.items():
             lines.append(f"{shape + ' ' + level + '%':<14}{m['l1']:>10.4f}{m['mve_cm']:>10.2f}"
-                         f"{m['mve_sym_cm']:>14.2f}{m['occluded_fraction']:>10.2f}")
+                         f"{m['mve_sym_cm']:>14.2f}{m['chamfer_cm']:>14.2f}{m['occluded_fraction']:>10.2f}")
     if result.get("visibility"):
         v = result["visibility"]
         lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "

@@ -7,6 +7,10 @@ arrays or torch tensors, in the row-major grid order of an ``n x n`` template (`
 - ``mve_cm``: mean Euclidean vertex error, centimetres.
 - ``mve_sym_cm``: ``mve_cm`` minimised per sample over the 8 symmetries of the square grid (the labels of a
   square cloth's vertices are ambiguous from a depth image; its geometry is not).
+- ``chamfer_cm``: the symmetric Chamfer distance between the predicted and the true vertex sets,
+  centimetres: the mean distance from each vertex to the nearest vertex of the other mesh, averaged over
+  both directions. It ignores labels altogether, so it scores the shape alone; ``mve_sym_cm - chamfer_cm``
+  is roughly what wrong correspondence (which part of the cloth lies where) costs.
 """
 
 from __future__ import annotations
@@ -66,6 +70,14 @@ def per_sample_mve_sym(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
     return per_vertex_error_sym(pred, true).mean(-1)
 
 
+def per_sample_chamfer(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B,)`` symmetric Chamfer distance between the vertex sets, metres:
+    ``(mean_i min_j |p_i - t_j| + mean_j min_i |p_i - t_j|) / 2``."""
+    p, t = _pair(pred, true)
+    distances = torch.cdist(p, t)                                                 # (B, V, V)
+    return ((distances.min(dim=2).values.mean(-1) + distances.min(dim=1).values.mean(-1)) / 2).cpu().numpy()
+
+
 def l1(pred: ArrayLike, true: ArrayLike) -> float:
     """Eq. 3.9 averaged over samples, metres."""
     return float(per_sample_l1(pred, true).mean())
@@ -81,6 +93,12 @@ def mve_sym_cm(pred: ArrayLike, true: ArrayLike) -> float:
     return float(per_sample_mve_sym(pred, true).mean() * 100)
 
 
+def chamfer_cm(pred: ArrayLike, true: ArrayLike) -> float:
+    """Symmetric Chamfer distance between the vertex sets, centimetres, averaged over samples."""
+    return float(per_sample_chamfer(pred, true).mean() * 100)
+
+
 def summary(pred: ArrayLike, true: ArrayLike) -> dict[str, float]:
-    """``{"l1": metres, "mve_cm": cm, "mve_sym_cm": cm}`` for a batch of meshes."""
-    return {"l1": l1(pred, true), "mve_cm": mve_cm(pred, true), "mve_sym_cm": mve_sym_cm(pred, true)}
+    """``{"l1": metres, "mve_cm": cm, "mve_sym_cm": cm, "chamfer_cm": cm}`` for a batch of meshes."""
+    return {"l1": l1(pred, true), "mve_cm": mve_cm(pred, true), "mve_sym_cm": mve_sym_cm(pred, true),
+            "chamfer_cm": chamfer_cm(pred, true)}

@@ -23,13 +23,21 @@ def test_metrics_at_every_occlusion_level_and_shape(dataset_dir, tmp_path):
         for level, metrics in levels.items():
             assert metrics["occluded_fraction"] == pytest.approx(int(level) / 100, abs=0.04)
             assert metrics["mve_sym_cm"] <= metrics["mve_cm"] + 1e-9
-    assert "blob 25%" in format_table(result)
+            assert 0 < metrics["chamfer_cm"] <= metrics["mve_sym_cm"] + 1e-9  # labels can only add error
+    assert "blob 25%" in format_table(result) and "chamfer" in format_table(result)
     seen = result["visibility"]
     assert 0 < seen["visible_fraction"] <= 1
     mixed = seen["visible_fraction"] * seen["mve_sym_visible_cm"]
     if seen["visible_fraction"] < 1:
         mixed += (1 - seen["visible_fraction"]) * seen["mve_sym_hidden_cm"]
     assert mixed == pytest.approx(result["mve_sym_cm"], rel=1e-6)  # the split adds up to the whole
+
+
+def test_split_all_scores_every_sample(dataset_dir, tmp_path):
+    ckpt = checkpoint(tmp_path)
+    parts = [evaluate(ckpt, dataset_dir, split, levels=(0.0,), shapes=("rect",))["num_samples"]
+             for split in ("train", "val", "test")]
+    assert evaluate(ckpt, dataset_dir, "all", levels=(0.0,), shapes=("rect",))["num_samples"] == sum(parts)
 
 
 def test_checkpoint_for_another_grid_is_refused(dataset_dir, tmp_path):

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.metrics import l1, l1_loss, mve_cm, mve_sym_cm, per_sample_mve_sym, per_vertex_error_sym, summary
+from estimator.metrics import (chamfer_cm, l1, l1_loss, mve_cm, mve_sym_cm, per_sample_chamfer, per_sample_mve_sym,
+                               per_vertex_error_sym, summary)
 from estimator.template import TemplateGraph
 
 
@@ -55,7 +56,22 @@ def test_per_vertex_errors_are_those_of_the_best_symmetry():
 
 def test_summary_keys_and_single_mesh_input():
     v = lifted_grid()
-    assert summary(v, v) == {"l1": 0.0, "mve_cm": 0.0, "mve_sym_cm": 0.0}
+    assert summary(v, v) == {"l1": 0.0, "mve_cm": 0.0, "mve_sym_cm": 0.0, "chamfer_cm": 0.0}
+
+
+def test_chamfer_ignores_labels_and_measures_nearest_distances():
+    rng = np.random.default_rng(2)
+    true = rng.normal(size=(2, 9, 3))
+    shuffled = true[:, rng.permutation(9)]
+    assert np.allclose(per_sample_chamfer(shuffled, true), 0.0)
+    assert mve_cm(shuffled, true) > 1.0  # the same set under other labels: large vertex error
+    one = np.zeros((1, 4, 3))
+    moved = one.copy()
+    moved[0, 0, 2] = 0.02  # one of four coincident points lifted by 2 cm
+    # pred -> true: (0.02 + 0 + 0 + 0) / 4; true -> pred: every true point has an unmoved copy (0)
+    assert per_sample_chamfer(moved, one)[0] == pytest.approx(0.02 / 4 / 2)
+    assert chamfer_cm(moved, one) == pytest.approx(0.25)
+    assert chamfer_cm(true + 0.01, true) <= mve_cm(true + 0.01, true) + 1e-9
 
 
 def test_shape_mismatch_is_refused():
