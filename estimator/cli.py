@@ -109,7 +109,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar or per-epoch lines")
     p.set_defaults(func=_train)
 
-    p = subparsers.add_parser("evaluate", help="l1 / mve / mve_sym / chamfer of a checkpoint, clean and occluded",
+    p = subparsers.add_parser("evaluate", help="l1 / mve / mve_sym / p2s of a checkpoint, clean and occluded",
                               formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--checkpoint", required=True, help="CKPT.safetensors (with CKPT.json beside it)")
     p.add_argument("--data", required=True, help="dataset directory")

@@ -1,4 +1,4 @@
-"""Evaluation: ``l1``, ``mve_cm``, ``mve_sym_cm`` and ``chamfer_cm`` on a split, clean and under occlusion.
+"""Evaluation: ``l1``, ``mve_cm``, ``mve_sym_cm`` and ``p2s_cm`` on a split, clean and under occlusion.
 
 Occlusion erases 10, 25 and 40% of each image's cloth area (`estimator.occlusion`) with one rectangle or
 one non-rectangular blob, filled like training cutout (the model's depth mean). Masks are repeatable: the
@@ -105,9 +105,9 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
             ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``).
 
     Returns:
-        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "chamfer_cm": cm, "labels": ..., "num_samples": N, ...,
+        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "labels": ..., "num_samples": N, ...,
         "visibility": `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
-        "chamfer_cm", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded
+        "p2s_cm", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded
         (`estimator.metrics`).
     """
     t0 = time.perf_counter()
@@ -143,12 +143,12 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
 def format_table(result: dict[str, Any]) -> str:
     """A plain-text table of an `evaluate` result."""
     lines = [f"{result['arch']} on {result['data']} [{result['split']}], {result['num_samples']} samples",
-             f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'chamfer (cm)':>14}"
+             f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'p2s (cm)':>10}"
              f"{'occluded':>10}"]
     for shape, per_level in result["occlusion"].items():
         for level, m in per_level.items():
             lines.append(f"{shape + ' ' + level + '%':<14}{m['l1']:>10.4f}{m['mve_cm']:>10.2f}"
-                         f"{m['mve_sym_cm']:>14.2f}{m['chamfer_cm']:>14.2f}{m['occluded_fraction']:>10.2f}")
+                         f"{m['mve_sym_cm']:>14.2f}{m['p2s_cm']:>10.2f}{m['occluded_fraction']:>10.2f}")
     if result.get("visibility"):
         v = result["visibility"]
         lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "

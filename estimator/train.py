@@ -333,8 +333,8 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
             group["lr"] = lr
         train_l1 = _train_epoch(model, optimizer, depth, vertices, config, epoch)
         train_s = time.perf_counter() - t0
-        val = (summary(predict_batched(model, val_depth, device=config.device), val_vertices)
-               if len(val_depth) else dict.fromkeys(("l1", "mve_cm", "mve_sym_cm", "chamfer_cm"), math.nan))
+        val = (summary(predict_batched(model, val_depth, device=config.device), val_vertices, surface=False)
+               if len(val_depth) else {"l1": math.nan, "mve_cm": math.nan, "mve_sym_cm": math.nan})
         wall += time.perf_counter() - t0
         row = {"epoch": epoch + 1, "lr": lr, "train_l1": train_l1, "val_l1": val["l1"], "val_mve_cm": val["mve_cm"],
                "val_mve_sym_cm": val["mve_sym_cm"], "epoch_seconds": time.perf_counter() - t0,

@@ -23,8 +23,8 @@ def test_metrics_at_every_occlusion_level_and_shape(dataset_dir, tmp_path):
         for level, metrics in levels.items():
             assert metrics["occluded_fraction"] == pytest.approx(int(level) / 100, abs=0.04)
             assert metrics["mve_sym_cm"] <= metrics["mve_cm"] + 1e-9
-            assert 0 < metrics["chamfer_cm"] <= metrics["mve_sym_cm"] + 1e-9  # labels can only add error
-    assert "blob 25%" in format_table(result) and "chamfer" in format_table(result)
+            assert 0 < metrics["p2s_cm"] <= metrics["mve_sym_cm"] + 1e-9  # labels can only add error
+    assert "blob 25%" in format_table(result) and "p2s" in format_table(result)
     seen = result["visibility"]
     assert 0 < seen["visible_fraction"] <= 1
     mixed = seen["visible_fraction"] * seen["mve_sym_visible_cm"]

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.metrics import (chamfer_cm, l1, l1_loss, mve_cm, mve_sym_cm, per_sample_chamfer, per_sample_mve_sym,
-                               per_vertex_error_sym, summary)
+from estimator.metrics import (l1, l1_loss, mve_cm, mve_sym_cm, p2s_cm, per_sample_mve_sym, per_sample_p2s,
+                               per_vertex_error_sym, point_to_mesh_distance, summary)
 from estimator.template import TemplateGraph
 
 
@@ -56,22 +56,33 @@ def test_per_vertex_errors_are_those_of_the_best_symmetry():
 
 def test_summary_keys_and_single_mesh_input():
     v = lifted_grid()
-    assert summary(v, v) == {"l1": 0.0, "mve_cm": 0.0, "mve_sym_cm": 0.0, "chamfer_cm": 0.0}
+    assert summary(v, v) == pytest.approx({"l1": 0.0, "mve_cm": 0.0, "mve_sym_cm": 0.0, "p2s_cm": 0.0}, abs=1e-12)
 
 
-def test_chamfer_ignores_labels_and_measures_nearest_distances():
+def test_point_to_mesh_distance_of_one_triangle():
+    tri = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [0, 1, 0]]], dtype=torch.float64)
+    faces = torch.tensor([[0, 1, 2]])
+    points = torch.tensor([[[0.2, 0.2, 0.3],     # above the interior: its height
+                            [0.5, -0.4, 0.0],    # beside the edge y = 0
+                            [-0.3, -0.4, 0.0],   # beyond the corner (0, 0, 0)
+                            [1.0, 1.0, 0.0]]],   # beyond the hypotenuse
+                          dtype=torch.float64)
+    d = point_to_mesh_distance(points, tri, faces)[0]
+    assert d.tolist() == pytest.approx([0.3, 0.4, 0.5, np.sqrt(0.5)])
+    flat = torch.tensor([[[0.0, 0, 0], [1, 0, 0], [2, 0, 0]]], dtype=torch.float64)  # collapsed to a segment
+    assert point_to_mesh_distance(points[:, 1:2], flat, faces)[0, 0] == pytest.approx(0.4)
+
+
+def test_p2s_scores_the_surface_not_the_labels():
+    true = lifted_grid(6)[None].astype(np.float64)
     rng = np.random.default_rng(2)
-    true = rng.normal(size=(2, 9, 3))
-    shuffled = true[:, rng.permutation(9)]
-    assert np.allclose(per_sample_chamfer(shuffled, true), 0.0)
-    assert mve_cm(shuffled, true) > 1.0  # the same set under other labels: large vertex error
-    one = np.zeros((1, 4, 3))
-    moved = one.copy()
-    moved[0, 0, 2] = 0.02  # one of four coincident points lifted by 2 cm
-    # pred -> true: (0.02 + 0 + 0 + 0) / 4; true -> pred: every true point has an unmoved copy (0)
-    assert per_sample_chamfer(moved, one)[0] == pytest.approx(0.02 / 4 / 2)
-    assert chamfer_cm(moved, one) == pytest.approx(0.25)
-    assert chamfer_cm(true + 0.01, true) <= mve_cm(true + 0.01, true) + 1e-9
+    relabelled = true[:, rng.permutation(36)]  # the same points under other labels: another "mesh"
+    assert per_sample_p2s(relabelled, true)[0] == pytest.approx(0.0, abs=1e-8)  # every vertex lies on both
+    assert mve_cm(relabelled, true) > 1.0
+    flat = TemplateGraph(6).vertices[None].astype(np.float64)
+    assert p2s_cm(flat + [0, 0, 0.01], flat) == pytest.approx(1.0)  # lifted 1 cm: 1 cm from either surface
+    noisy = true + rng.normal(scale=0.01, size=true.shape)
+    assert p2s_cm(noisy, true) <= mve_sym_cm(noisy, true) + 1e-9
 
 
 def test_shape_mismatch_is_refused():
