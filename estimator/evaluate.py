@@ -155,8 +155,8 @@ def format_table(result: dict[str, Any]) -> str:
                      f"of vertices the camera sees, {v['mve_sym_hidden_cm']:.2f} cm on those under other layers")
     if result.get("refined"):
         r = result["refined"]
-        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, mve_sym {r['mve_sym_cm']:.2f} cm "
-                     f"({1000 * r['seconds_per_sample']:.0f} ms a sample)")
+        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, mve_sym {r['mve_sym_cm']:.2f} cm, "
+                     f"p2s {r['p2s_cm']:.2f} cm ({1000 * r['seconds_per_sample']:.0f} ms a sample)")
     return "\n".join(lines)
 
 

@@ -38,7 +38,8 @@ RUNS = {  # name: (model, cutout probability, model config overrides, other Trai
 def metrics_row(name: str, train_result: dict, test_result: dict) -> str:
     occluded = test_result["occlusion"]["rect"]["25"]["mve_cm"]
     return (f"| {name} | {train_result['l1']:.4f} | {train_result['mve_cm']:.2f} | {test_result['l1']:.4f} | "
-            f"{test_result['mve_cm']:.2f} | {test_result['mve_sym_cm']:.2f} | {occluded:.2f} |")
+            f"{test_result['mve_cm']:.2f} | {test_result['mve_sym_cm']:.2f} | {test_result['p2s_cm']:.2f} | "
+            f"{occluded:.2f} |")
 
 
 def relative(value: float, reference: float) -> str:
@@ -100,13 +101,14 @@ def main() -> None:
                                            max_samples=args.train_samples),
                          "test": evaluate(checkpoint, data, "test")}
     lines = ["| model | train l1 (m) | train mve (cm) | test l1 (m) | test mve (cm) | test mve_sym (cm) | "
-             "test mve, 25 % occluded (cm) |", "|---|---|---|---|---|---|---|"]
+             "test p2s (cm) | test mve, 25 % occluded (cm) |", "|---|---|---|---|---|---|---|---|"]
     lines += [metrics_row(name, r["train"], r["test"]) for name, r in results.items()]
     for baseline in ("mlp", "mlp_linear"):
         if "gat" in results and baseline in results:
             gat, base = results["gat"]["test"], results[baseline]["test"]
             lines.append(f"\nGAT against {baseline}: test mve {relative(gat['mve_cm'], base['mve_cm'])}, test "
-                         f"mve_sym {relative(gat['mve_sym_cm'], base['mve_sym_cm'])} (thesis: 38 % below).")
+                         f"mve_sym {relative(gat['mve_sym_cm'], base['mve_sym_cm'])}, test p2s "
+                         f"{relative(gat['p2s_cm'], base['p2s_cm'])} (thesis: 38 % below in mve).")
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "table.json").write_text(json.dumps(results, indent=1))
     print("\n".join(lines))
