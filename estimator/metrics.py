@@ -118,7 +118,7 @@ def per_sample_p2s(pred: ArrayLike, true: ArrayLike, chunk: int = 1) -> np.ndarr
     """``(B,)`` symmetric point-to-surface distance, metres: the mean distance of the predicted vertices to
     the true surface and of the true vertices to the predicted surface, averaged (grid triangles of
     `estimator.template.grid_faces`). Computed ``chunk`` samples at a time (memory about ``20 * chunk * V * F``
-    floats; one at a time keeps them in cache and is fastest: about 0.05 s a 21x21 sample on one core)."""
+    floats; one at a time keeps them in cache and was fastest: 0.13 s a 21x21 sample on one slow core)."""
     p, t = _pair(pred, true)
     n = math.isqrt(p.shape[1])
     if n * n != p.shape[1]:
