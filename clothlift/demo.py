@@ -8,11 +8,10 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-import numpy as np
-
 from cloth_env.figures import save_sample_figure
 from cloth_env.generator import GeneratorConfig, generate_dataset
 from estimator.dataset import open_dataset
+from estimator.metrics import per_sample_mve, per_sample_p2s
 
 
 def run_demo(out: str | Path, samples: int = 4, seed: int = 0) -> list[Path]:
@@ -29,14 +28,16 @@ def run_demo(out: str | Path, samples: int = 4, seed: int = 0) -> list[Path]:
     estimator = ClothStateEstimator.default()
     estimator.check_compatible(grid_n=data.grid_n, image_size=depth.shape[1:])
     estimates = estimator.predict(depth)
-    errors_cm = 100 * np.linalg.norm(estimates - vertices, axis=2).mean(axis=1)
+    errors_cm = 100 * per_sample_mve(estimates, vertices)
+    surface_cm = 100 * per_sample_p2s(estimates, vertices)
     paths = []
     for i in range(len(data)):
         s = data[i]
         paths.append(save_sample_figure(
             s.depth, s.vertices, out / f"sample_{i:02d}.png",
             f"sample {i}: sequence {s.sequence}, after action {s.step + 1}", estimate=estimates[i]))
-    lines = [f"sample {i}: mean vertex error {e:.2f} cm\n" for i, e in enumerate(errors_cm)]
+    lines = [f"sample {i}: mean vertex error {e:.2f} cm, surface distance (p2s) {s:.2f} cm\n"
+             for i, (e, s) in enumerate(zip(errors_cm, surface_cm, strict=True))]
     frames, episode = run_episode(out / "episode", seed)
     summary = out / "summary.txt"
     summary.write_text("".join(lines) + episode)

@@ -23,5 +23,6 @@ def test_demo_estimates_with_the_shipped_checkpoint_and_runs_an_episode(tmp_path
 
     paths = run_demo(tmp_path / "demo", samples=1)
     summary = (tmp_path / "demo" / "summary.txt").read_text()
-    assert "sample 0: mean vertex error" in summary and "ClothLift-v0 episode" in summary
+    assert "sample 0: mean vertex error" in summary and "surface distance (p2s)" in summary
+    assert "ClothLift-v0 episode" in summary
     assert all(p.stat().st_size > 0 for p in paths)
