@@ -73,6 +73,45 @@ def test_point_to_mesh_distance_of_one_triangle():
     assert point_to_mesh_distance(points[:, 1:2], flat, faces)[0, 0] == pytest.approx(0.4)
 
 
+def closest_point_on_triangle(p: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Reference: the closest point by Voronoi regions (Ericson, Real-Time Collision Detection, 5.1.5)."""
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = ab @ ap, ac @ ap
+    if d1 <= 0 and d2 <= 0:
+        return a
+    bp = p - b
+    d3, d4 = ab @ bp, ac @ bp
+    if d3 >= 0 and d4 <= d3:
+        return b
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0 and d1 >= 0 and d3 <= 0:
+        return a + d1 / (d1 - d3) * ab
+    cp = p - c
+    d5, d6 = ab @ cp, ac @ cp
+    if d6 >= 0 and d5 <= d6:
+        return c
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0 and d2 >= 0 and d6 <= 0:
+        return a + d2 / (d2 - d6) * ac
+    va = d3 * d6 - d5 * d4
+    if va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+        return b + (d4 - d3) / ((d4 - d3) + (d5 - d6)) * (c - b)
+    denom = 1 / (va + vb + vc)
+    return a + ab * vb * denom + ac * vc * denom
+
+
+def test_point_to_mesh_distance_matches_a_reference_on_random_triangles():
+    rng = np.random.default_rng(3)
+    vertices = rng.normal(size=(2, 12, 3))
+    faces = np.stack([rng.permutation(12)[:3] for _ in range(9)])  # 9 triangles of distinct vertices
+    points = rng.normal(scale=1.5, size=(2, 25, 3))
+    got = point_to_mesh_distance(torch.from_numpy(points), torch.from_numpy(vertices), torch.from_numpy(faces))
+    for s in range(2):
+        for i, q in enumerate(points[s]):
+            best = min(np.linalg.norm(q - closest_point_on_triangle(q, *vertices[s, f])) for f in faces)
+            assert got[s, i].item() == pytest.approx(best, rel=1e-6, abs=1e-9)
+
+
 def test_p2s_scores_the_surface_not_the_labels():
     true = lifted_grid(6)[None].astype(np.float64)
     rng = np.random.default_rng(2)
