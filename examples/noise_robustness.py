@@ -21,7 +21,7 @@ import numpy as np
 def main() -> None:
     from estimator.evaluate import load_split, open_for_data
     from estimator.inference import predict_batched
-    from estimator.metrics import summary
+    from estimator.metrics import mve_sym_cm
     from estimator.train import run_checkpoint
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -39,8 +39,8 @@ def main() -> None:
         truth = est.in_labelling(vertices)
         row = {"checkpoint": str(checkpoint), "split": args.split, "samples": len(depth)}
         for std in args.stds:
-            metrics = summary(predict_batched(est.model, depth + std * noise, 64, "cpu"), truth)
-            row[f"mve_sym_cm_at_{std * 1000:g}mm"] = round(metrics["mve_sym_cm"], 3)
+            error = mve_sym_cm(predict_batched(est.model, depth + std * noise, 64, "cpu"), truth)
+            row[f"mve_sym_cm_at_{std * 1000:g}mm"] = round(error, 3)
         print(json.dumps(row))
 
 
