@@ -87,7 +87,7 @@ def occluded_inputs(depth: np.ndarray, fraction: float, shape: str, fill: float,
 def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: str = "test",
              levels: tuple[float, ...] = LEVELS, shapes: tuple[str, ...] = SHAPES, seed: int = 0,
              max_samples: int | None = None, batch_size: int = 64, device: str = "cpu",
-             refine: RefineConfig | None = None) -> dict[str, Any]:
+             refine: RefineConfig | None = None, surface: bool = True) -> dict[str, Any]:
     """Metrics of a checkpoint on a dataset split.
 
     Args:
@@ -103,6 +103,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         device: torch device.
         refine: also score the unoccluded predictions after `estimator.refine.refine_to_depth` (the result's
             ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``).
+        surface: also compute ``p2s_cm`` (about 0.05 s a sample on this CPU); False leaves it out.
 
     Returns:
         ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "labels": ..., "num_samples": N, ...,
@@ -116,7 +117,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     vertices = est.in_labelling(vertices)
     far = manifest.get("camera", {}).get("far")
     pred = predict_batched(est.model, depth, batch_size, device)
-    clean = summary(pred, vertices)
+    clean = summary(pred, vertices, surface)
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
                               "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
                               "visibility": visibility_errors(pred, vertices, depth, manifest), "occlusion": {}}
@@ -126,7 +127,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
                                                   manifest["camera"], est.model.template, refine)
                                   for i in range(0, len(depth), batch_size)])
         seconds = (time.perf_counter() - started) / len(depth)
-        result["refined"] = {**summary(refined, vertices), "visibility": visibility_errors(refined, vertices, depth,
+        result["refined"] = {**summary(refined, vertices, surface), "visibility": visibility_errors(refined, vertices, depth,
                                                                                            manifest),
                              "seconds_per_sample": seconds}
     for shape in shapes:
@@ -134,7 +135,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         for fraction in levels:
             x, achieved = occluded_inputs(depth, fraction, shape, est.fill_value, est.config.cloth_z0, seed, far)
             metrics = clean if fraction == 0 else summary(predict_batched(est.model, x, batch_size, device),
-                                                          vertices)
+                                                          vertices, surface)
             result["occlusion"][shape][f"{round(fraction * 100)}"] = {**metrics, "occluded_fraction": achieved}
     result["seconds"] = time.perf_counter() - t0
     return result
@@ -147,16 +148,18 @@ def format_table(result: dict[str, Any]) -> str:
              f"{'occluded':>10}"]
     for shape, per_level in result["occlusion"].items():
         for level, m in per_level.items():
+            p2s = f"{m['p2s_cm']:>10.2f}" if "p2s_cm" in m else f"{'-':>10}"
             lines.append(f"{shape + ' ' + level + '%':<14}{m['l1']:>10.4f}{m['mve_cm']:>10.2f}"
-                         f"{m['mve_sym_cm']:>14.2f}{m['p2s_cm']:>10.2f}{m['occluded_fraction']:>10.2f}")
+                         f"{m['mve_sym_cm']:>14.2f}{p2s}{m['occluded_fraction']:>10.2f}")
     if result.get("visibility"):
         v = result["visibility"]
         lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "
                      f"of vertices the camera sees, {v['mve_sym_hidden_cm']:.2f} cm on those under other layers")
     if result.get("refined"):
         r = result["refined"]
-        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, mve_sym {r['mve_sym_cm']:.2f} cm, "
-                     f"p2s {r['p2s_cm']:.2f} cm ({1000 * r['seconds_per_sample']:.0f} ms a sample)")
+        p2s = f", p2s {r['p2s_cm']:.2f} cm" if "p2s_cm" in r else ""
+        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, mve_sym {r['mve_sym_cm']:.2f} cm"
+                     f"{p2s} ({1000 * r['seconds_per_sample']:.0f} ms a sample)")
     return "\n".join(lines)
 
 

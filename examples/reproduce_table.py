@@ -102,7 +102,7 @@ def main() -> None:
         else:
             continue
         results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",),
-                                           max_samples=args.train_samples),
+                                           max_samples=args.train_samples, surface=False),
                          "test": evaluate(checkpoint, data, "test")}
     lines = ["| model | train l1 (m) | train mve (cm) | test l1 (m) | test mve (cm) | test mve_sym (cm) | "
              "test p2s (cm) | test mve, 25 % occluded (cm) |", "|---|---|---|---|---|---|---|---|"]

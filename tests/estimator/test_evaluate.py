@@ -40,6 +40,17 @@ def test_split_all_scores_every_sample(dataset_dir, tmp_path):
     assert evaluate(ckpt, dataset_dir, "all", levels=(0.0,), shapes=("rect",))["num_samples"] == sum(parts)
 
 
+def test_surface_false_leaves_only_the_point_to_surface_metric_out(dataset_dir, tmp_path):
+    ckpt = checkpoint(tmp_path)
+    full = evaluate(ckpt, dataset_dir, "test", levels=(0.0, 0.25), shapes=("rect",))
+    fast = evaluate(ckpt, dataset_dir, "test", levels=(0.0, 0.25), shapes=("rect",), surface=False)
+    assert "p2s_cm" not in fast and "p2s_cm" not in fast["occlusion"]["rect"]["25"]
+    for key in ("l1", "mve_cm", "mve_sym_cm"):
+        assert fast[key] == full[key]
+        assert fast["occlusion"]["rect"]["25"][key] == full["occlusion"]["rect"]["25"][key]
+    assert "rect 25%" in format_table(fast)
+
+
 def test_checkpoint_for_another_grid_is_refused(dataset_dir, tmp_path):
     with pytest.raises(CheckpointError, match=r"7x7 template .* dataset .* uses 5x5"):
         evaluate(checkpoint(tmp_path, grid_n=7), dataset_dir)
