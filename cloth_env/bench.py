@@ -64,9 +64,12 @@ def bench_generation(samples: int = 16, seed: int = 0, config: GeneratorConfig |
 
 
 def bench_sim(quick: bool = False) -> dict[str, Any]:
-    """All simulation figures as one JSON-able dictionary."""
+    """All simulation figures as one JSON-able dictionary, with the ``machine`` they were measured on (this
+    project's CPU has changed between sessions: compare figures only from the same CPU)."""
+    from estimator.train import machine_info
+
     seconds = 0.5 if quick else 2.0
-    result: dict[str, Any] = {}
+    result: dict[str, Any] = {"machine": machine_info("cpu")}
     for preset in PRESETS:  # 21x21 at a 5 ms step, 51x51 at 2.5 ms
         cloth = scene_preset(preset).cloth
         result[f"physics_{cloth.grid_n}x{cloth.grid_n}"] = bench_physics(cloth, seconds if preset == "default" else 0.1)

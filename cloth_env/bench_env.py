@@ -74,8 +74,10 @@ def bench_env(quick: bool = False) -> dict[str, Any]:
     """All modes as one JSON-able dictionary (key ``pick_lift_mesh_estimated_steps_per_s`` and friends)."""
     import torch
 
+    from estimator.train import machine_info
+
     torch.set_num_threads(1)
-    result: dict[str, Any] = {}
+    result: dict[str, Any] = {"machine": machine_info("cpu")}
     with tempfile.TemporaryDirectory() as tmp:
         checkpoint, note = _checkpoint(Path(tmp))
         result["estimator_checkpoint"] = note

@@ -102,7 +102,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--max-samples", type=int, help="use only this many training samples [all]")
     p.add_argument("--canonical-labels", action="store_true",
                    help="relabel targets by the grid symmetry closest to the flat template (TRTM)")
-    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast (faster on CPUs with AMX)")
+    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast: faster on CPUs with AMX or AVX512-BF16, "
+                   "slower on others (train warns)")
     p.add_argument("--device", help="torch device, e.g. cpu or cuda [cpu]")
     p.add_argument("--threads", type=int, help="torch CPU threads; 1 if another job shares a 2-core CPU [all]")
     p.add_argument("--resume", action="store_true", help="continue the interrupted run in --out")

@@ -25,6 +25,7 @@ import os
 import platform
 import sys
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -104,7 +105,8 @@ class TrainConfig:
     max_val_samples: int | None = None
     """Validate on only the first this many validation samples; None: all."""
     bf16: bool = False
-    """Run forward passes under bfloat16 autocast (about 1.5x faster training on CPUs with AMX/AVX512-BF16)."""
+    """Run forward passes under bfloat16 autocast (about 1.5x faster training on CPUs with AMX/AVX512-BF16, slower
+    on CPUs without them: see `cpu_has_native_bf16`)."""
     device: str = "cpu"
     """Torch device to train on (``"cpu"`` or ``"cuda"``)."""
     threads: int | None = None
@@ -177,6 +179,14 @@ def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.nd
     return preset_config(config.preset, config.model, **fields)
 
 
+def cpu_has_native_bf16() -> bool:
+    """Whether this CPU computes bfloat16 natively (AMX or AVX512-BF16). Without either, oneDNN emulates it
+    and bfloat16 autocast is slower than float32: on an AVX512 Xeon without them (2026-12-16) a batch-8
+    training step of the shipped GAT took 2.6 s under autocast against 1.5 s in float32."""
+    caps = torch.cpu.get_capabilities() if hasattr(torch.cpu, "get_capabilities") else {}
+    return bool(caps.get("amx_bf16") or caps.get("avx512_bf16"))
+
+
 def machine_info(device: str) -> dict[str, Any]:
     cpu = platform.processor()
     try:
@@ -188,6 +198,8 @@ def machine_info(device: str) -> dict[str, Any]:
             "torch": torch.__version__, "python": sys.version.split()[0], "device": device}
     if device.startswith("cuda") and torch.cuda.is_available():
         info["gpu"] = torch.cuda.get_device_name(device)
+    else:
+        info["cpu_native_bf16"] = cpu_has_native_bf16()
     return info
 
 
@@ -295,6 +307,10 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
     """
     if config.threads is not None:
         torch.set_num_threads(config.threads)
+    if config.bf16 and torch.device(config.device).type == "cpu" and not cpu_has_native_bf16():
+        warnings.warn("bf16 is on, but this CPU has neither AMX nor AVX512-BF16: bfloat16 autocast is emulated "
+                      "here and trains slower than float32 (about 1.8x on an AVX512 Xeon); drop --bf16 on this "
+                      "machine", RuntimeWarning, stacklevel=2)
     out = Path(config.out)
     state_path = out / STATE_NAME
     if state_path.exists() and not config.resume:

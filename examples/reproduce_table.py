@@ -69,7 +69,9 @@ def main() -> None:
     parser.add_argument("--lr-final", type=float, default=5e-5)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None)
-    parser.add_argument("--bf16", action="store_true", help="bfloat16 autocast while training (AMX CPUs)")
+    parser.add_argument("--bf16", action="store_true",
+                        help="bfloat16 autocast while training (CPUs with AMX or AVX512-BF16; slower on others)")
+    parser.add_argument("--device", default="cpu", help="torch device for training and evaluation, e.g. cuda")
     parser.add_argument("--canonical-labels", action="store_true",
                         help="train on targets relabelled by the grid symmetry closest to the template")
     parser.add_argument("--rotate-prob", type=float, default=0.0,
@@ -92,7 +94,7 @@ def main() -> None:
         if name in args.runs:
             config = TrainConfig(data=str(data), out=str(run), model=model, model_overrides=overrides,
                                  epochs=args.epochs, lr=args.lr, lr_final=args.lr_final, cutout_prob=cutout,
-                                 seed=args.seed, threads=args.threads, bf16=args.bf16,
+                                 seed=args.seed, threads=args.threads, bf16=args.bf16, device=args.device,
                                  canonical_labels=args.canonical_labels, max_train_samples=args.train_samples,
                                  rotate_prob=args.rotate_prob, depth_noise_std=args.depth_noise_std,
                                  resume=(run / "train_state.pt").exists(), **extras)
@@ -102,8 +104,8 @@ def main() -> None:
         else:
             continue
         results[name] = {"train": evaluate(checkpoint, data, "train", levels=(0.0,), shapes=("rect",),
-                                           max_samples=args.train_samples, surface=False),
-                         "test": evaluate(checkpoint, data, "test")}
+                                           max_samples=args.train_samples, surface=False, device=args.device),
+                         "test": evaluate(checkpoint, data, "test", device=args.device)}
     lines = ["| model | train l1 (m) | train mve (cm) | test l1 (m) | test mve (cm) | test mve_sym (cm) | "
              "test p2s (cm) | test mve, 25 % occluded (cm) |", "|---|---|---|---|---|---|---|---|"]
     lines += [metrics_row(name, r["train"], r["test"]) for name, r in results.items()]

@@ -152,3 +152,19 @@ def test_noise_robustness_example_reports_the_clean_error_and_more_with_noise(da
     clean = evaluate(checkpoint, dataset_dir, "val", levels=(0.0,), shapes=("rect",))["mve_sym_cm"]
     assert row["mve_sym_cm_at_0mm"] == pytest.approx(clean, abs=1e-3)
     assert row["mve_sym_cm_at_50mm"] != row["mve_sym_cm_at_0mm"]
+
+
+@pytest.mark.parametrize("native", [False, True])
+def test_bf16_on_a_cpu_without_native_bfloat16_warns_and_still_trains(dataset_dir, tmp_path, monkeypatch, native):
+    import warnings
+
+    import estimator.train as train_module
+
+    monkeypatch.setattr(train_module, "cpu_has_native_bf16", lambda: native)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        weights = train(quick(dataset_dir, tmp_path / "run", bf16=True))
+    slow = [w for w in caught if issubclass(w.category, RuntimeWarning) and "AVX512-BF16" in str(w.message)]
+    assert len(slow) == (0 if native else 1)
+    machine = json.loads(weights.with_suffix(".json").read_text())["training"]["machine"]
+    assert machine["cpu_native_bf16"] == native
