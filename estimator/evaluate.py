@@ -103,7 +103,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         device: torch device.
         refine: also score the unoccluded predictions after `estimator.refine.refine_to_depth` (the result's
             ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``).
-        surface: also compute ``p2s_cm`` (about 0.05 s a sample on this CPU); False leaves it out.
+        surface: also compute ``p2s_cm`` (0.05 to 0.13 s a sample on the 2-core CPUs here); False leaves it out.
 
     Returns:
         ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "labels": ..., "num_samples": N, ...,
