@@ -54,16 +54,28 @@ def per_sample_mve(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
     return (p - t).norm(dim=-1).mean(-1).cpu().numpy()
 
 
-def per_vertex_error_sym(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
-    """``(B, V)`` Euclidean error of each true vertex, metres, in the grid symmetry of the prediction that
-    has the least mean error for that sample (the labelling ``mve_sym`` scores)."""
+def _symmetry_errors(pred: ArrayLike, true: ArrayLike) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(B, 8, V)`` Euclidean vertex errors of the prediction relabelled by each grid symmetry, metres, and
+    ``(B,)`` the symmetry with the least mean error."""
     p, t = _pair(pred, true)
     n = math.isqrt(p.shape[1])
     if n * n != p.shape[1]:
         raise ValueError(f"mve_sym needs a square grid; V={p.shape[1]} is not a square number")
     perms = torch.from_numpy(grid_symmetries(n)).to(p.device)                     # (8, V)
     errors = (p[:, perms] - t.unsqueeze(1)).norm(dim=-1)                          # (B, 8, V)
-    best = errors.mean(-1).argmin(dim=1)                                          # (B,)
+    return errors, errors.mean(-1).argmin(dim=1)
+
+
+def best_symmetry(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B,)`` index into `estimator.template.grid_symmetries` of the relabelling of each prediction with the
+    least mean vertex error (the labelling ``mve_sym`` scores)."""
+    return _symmetry_errors(pred, true)[1].cpu().numpy()
+
+
+def per_vertex_error_sym(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B, V)`` Euclidean error of each true vertex, metres, in the grid symmetry of the prediction that
+    has the least mean error for that sample (the labelling ``mve_sym`` scores)."""
+    errors, best = _symmetry_errors(pred, true)
     return errors[torch.arange(len(best)), best].cpu().numpy()
 
 

@@ -60,13 +60,14 @@ def directions(pred: np.ndarray, vertices: np.ndarray, visible: np.ndarray) -> d
 
 def label_offsets(pred: np.ndarray, vertices: np.ndarray, side: float) -> dict[str, float]:
     """How far on the cloth the label of the nearest predicted vertex lies from each true vertex's label."""
+    from estimator.metrics import best_symmetry
     from estimator.template import TemplateGraph, grid_symmetries
 
     n = int(round(np.sqrt(vertices.shape[1])))
     uv, perms = TemplateGraph(n, side).vertices[:, :2], grid_symmetries(n)
     offsets = []
-    for p, t in zip(pred, vertices, strict=True):
-        p = p[perms[int(np.argmin([np.linalg.norm(p[perm] - t, axis=1).mean() for perm in perms]))]]
+    for p, t, k in zip(pred, vertices, best_symmetry(pred, vertices), strict=True):
+        p = p[perms[k]]
         nearest = np.linalg.norm(t[:, None] - p[None], axis=2).argmin(1)
         offsets.append(np.linalg.norm(uv - uv[nearest], axis=1))
     offsets = np.concatenate(offsets)

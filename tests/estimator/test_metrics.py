@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.metrics import (l1, l1_loss, mve_cm, mve_sym_cm, p2s_cm, per_sample_mve_sym, per_sample_p2s,
-                               per_vertex_error_sym, point_to_mesh_distance, summary)
-from estimator.template import TemplateGraph
+from estimator.metrics import (best_symmetry, l1, l1_loss, mve_cm, mve_sym_cm, p2s_cm, per_sample_mve_sym,
+                               per_sample_p2s, per_vertex_error_sym, point_to_mesh_distance, summary)
+from estimator.template import TemplateGraph, grid_symmetries
 
 
 def lifted_grid(n: int = 5) -> np.ndarray:
@@ -52,6 +52,9 @@ def test_per_vertex_errors_are_those_of_the_best_symmetry():
     assert np.allclose(errors.mean(1), per_sample_mve_sym(pred, true))
     assert np.allclose(errors[2], 0.0, atol=1e-7)
     assert np.allclose(errors[0], np.linalg.norm(pred[0] - true[0], axis=-1), atol=1e-6)  # noise: identity wins
+    best = best_symmetry(pred, true)
+    assert best[0] == 0 and best[1] == 0
+    assert np.allclose(pred[2][grid_symmetries(4)[best[2]]], true[2])  # the mirror that undoes sample 2's
 
 
 def test_summary_keys_and_single_mesh_input():
