@@ -13,8 +13,8 @@ import sys
 def _generate(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from cloth_env.config import scene_preset
-    from cloth_env.generator import GeneratorConfig, generate_dataset
+    from cloth_env.data.generator import GeneratorConfig, generate_dataset
+    from cloth_env.sim.config import scene_preset
 
     scene = scene_preset(args.preset)
     if args.image_size:
@@ -30,8 +30,8 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
-    from cloth_env.figures import save_sample_figure
-    from estimator.dataset import open_dataset
+    from cloth_env.data.figures import save_sample_figure
+    from estimator.dataset.storage import open_dataset
 
     data = open_dataset(args.data, args.split)
     sample = data[args.index]
@@ -41,8 +41,8 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _stats(args: argparse.Namespace) -> int:
-    from cloth_env.stats import dataset_stats
-    from estimator.dataset import open_dataset
+    from cloth_env.data.stats import dataset_stats
+    from estimator.dataset.storage import open_dataset
 
     print(json.dumps(dataset_stats(open_dataset(args.data, args.split)), indent=1))
     return 0
@@ -50,7 +50,7 @@ def _stats(args: argparse.Namespace) -> int:
 
 def _bench(args: argparse.Namespace) -> int:
     if args.target == "sim":
-        from cloth_env.bench import bench_sim
+        from cloth_env.bench.sim import bench_sim
 
         result = bench_sim(quick=args.quick)
     elif args.target == "estimator":
@@ -58,7 +58,7 @@ def _bench(args: argparse.Namespace) -> int:
 
         result = bench_estimator()
     else:
-        from cloth_env.bench_env import bench_env
+        from cloth_env.bench.env import bench_env
 
         result = bench_env()
     print(json.dumps(result, indent=1) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
@@ -116,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_demo)
 
-    from cloth_env.collect import add_collect_subcommand
+    from cloth_env.data.collect import add_collect_subcommand
     from estimator.cli import add_subcommands
 
     add_subcommands(sub)

@@ -8,15 +8,15 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from cloth_env.figures import save_sample_figure
-from cloth_env.generator import GeneratorConfig, generate_dataset
-from estimator.dataset import open_dataset
-from estimator.metrics import per_sample_mve, per_sample_p2s
+from cloth_env.data.figures import save_sample_figure
+from cloth_env.data.generator import GeneratorConfig, generate_dataset
+from estimator.dataset.storage import open_dataset
+from estimator.evaluation.metrics import per_sample_mve, per_sample_p2s
 
 
 def run_demo(out: str | Path, samples: int = 4, seed: int = 0) -> list[Path]:
     """Generate ``samples`` samples into ``out/data``, estimate them, write one figure each; return the paths."""
-    from estimator.inference import ClothStateEstimator
+    from estimator.inference.state_estimator import ClothStateEstimator
 
     out = Path(out)
     # The demo's samples are scratch output: made anew each run, so a demo from an older clothlift
@@ -26,7 +26,7 @@ def run_demo(out: str | Path, samples: int = 4, seed: int = 0) -> list[Path]:
     data = open_dataset(out / "data")
     depth, vertices = data.arrays()
     estimator = ClothStateEstimator.default()
-    estimator.check_compatible(grid_n=data.grid_n, image_size=depth.shape[1:])
+    estimator.check_fits(grid_n=data.grid_n, image_size=depth.shape[1:])
     estimates = estimator.predict(depth)
     errors_cm = 100 * per_sample_mve(estimates, vertices)
     surface_cm = 100 * per_sample_p2s(estimates, vertices)
@@ -51,7 +51,7 @@ def run_episode(out: Path, seed: int = 0) -> tuple[list[Path], str]:
     import matplotlib.pyplot as plt
 
     import cloth_env  # noqa: F401  (registers ClothLift-v0)
-    from cloth_env.policies import EstimatedCentrePolicy
+    from cloth_env.envs.policies import EstimatedCentrePolicy
 
     out.mkdir(parents=True, exist_ok=True)
     env = gym.make("ClothLift-v0", obs_mode="mesh_estimated", render_mode="rgb_array", start_states="generate")

@@ -6,7 +6,7 @@ Pure torch + numpy; never imports MuJoCo or gymnasium. Modules: `template` (the 
 `bench`, `cli`, and `dataset` (the dataset format, numpy only).
 
 Importing the package is cheap: the names below load torch only when first used, so numpy-only users
-of `estimator.dataset` (the simulator's generator) do not pay for torch.
+of `estimator.dataset.storage` (the simulator's generator) do not pay for torch.
 """
 
 from __future__ import annotations
@@ -15,15 +15,15 @@ import importlib
 from typing import Any
 
 _EXPORTS = {
-    "ClothStateEstimator": "estimator.inference",
-    "TemplateGraph": "estimator.template",
-    "ModelConfig": "estimator.model",
-    "preset_config": "estimator.model",
-    "build_model": "estimator.model",
-    "CheckpointError": "estimator.checkpoint",
-    "load_checkpoint": "estimator.checkpoint",
-    "save_checkpoint": "estimator.checkpoint",
-    "TrainConfig": "estimator.train",
+    "ClothStateEstimator": "estimator.inference.state_estimator",
+    "TemplateGraph": "estimator.geometry.grid",
+    "ModelConfig": "estimator.network.config",
+    "preset_config": "estimator.network.config",
+    "build_model": "estimator.network.model",
+    "CheckpointError": "estimator.network.checkpoint",
+    "load_checkpoint": "estimator.network.checkpoint",
+    "save_checkpoint": "estimator.network.checkpoint",
+    "TrainConfig": "estimator.training.train",
 }
 
 __all__ = sorted(_EXPORTS)

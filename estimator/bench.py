@@ -4,7 +4,7 @@ Models are freshly initialised (speed does not depend on the weights) and timed 
 ``torch.inference_mode`` with torch's default thread count; the figure reported is the median of the
 repeats after warm-up. Keys are ``{arch}_{preset}[_cuda]_batch1_ms``, ``..._batch1_hz`` and
 ``..._batch{B}_samples_per_s``, plus ``gat_default_batch1_hz``, the number the real-time claim is about;
-``gat_pixel_default_*`` is the GAT with pixel-aligned, re-sampled node features (`estimator.gat`).
+``gat_pixel_default_*`` is the GAT with pixel-aligned, re-sampled node features (`estimator.network.gat`).
 """
 
 from __future__ import annotations
@@ -15,18 +15,18 @@ from typing import Any
 
 import torch
 
-from estimator.model import build_model, count_parameters, preset_config
-from estimator.projection import normalized_projection
-from estimator.train import machine_info
+from estimator.geometry.camera import CameraModel
+from estimator.machine import machine_info
+from estimator.network.config import preset_config
+from estimator.network.model import build_model, count_parameters
 
-TOP_DOWN_CAMERA = {"width": 128, "height": 128, "fx": 154.5, "fy": 154.5, "cx": 64.0, "cy": 64.0, "pos": [0.0, 0.0, 1.4],
-                   "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]}
+TOP_DOWN_CAMERA = CameraModel.top_down(128, 128, 45.0, (0.0, 0.0, 1.4))
 """The scene's default depth camera (1.4 m above the table, 45 degree field of view), for the
 pixel-aligned variant's projection."""
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "gat": ("gat", {}), "mlp": ("mlp", {}),
     "gat_pixel": ("gat", {"pixel_features": 16, "pixel_resample_every": 3,  # the shipped GAT
-                          "pixel_projection": tuple(normalized_projection(TOP_DOWN_CAMERA).ravel())}),
+                          "pixel_projection": tuple(TOP_DOWN_CAMERA.normalized_projection().ravel())}),
 }
 """Timed models: name -> (arch, model config overrides of the preset)."""
 

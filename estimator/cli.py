@@ -23,7 +23,7 @@ def _override(text: str) -> tuple[str, Any]:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from estimator.train import TrainConfig, train
+    from estimator.training.train import TrainConfig, train
 
     overrides = dict(args.set or [])
     if "mlp_hidden" in overrides:
@@ -46,12 +46,13 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     import torch
 
-    from estimator.evaluate import evaluate, format_table, write_figures
+    from estimator.evaluation.evaluate import evaluate, format_table
+    from estimator.evaluation.figures import write_figures
 
     if args.threads is not None:
         torch.set_num_threads(args.threads)
 
-    from estimator.refine import RefineConfig
+    from estimator.inference.refine import RefineConfig
 
     result = evaluate(args.checkpoint, args.data, args.split, seed=args.seed, max_samples=args.max_samples,
                       batch_size=args.batch_size, device=args.device,
@@ -127,7 +128,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: all cores)")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="also score the predictions fitted to their depth images in N Adam steps "
-                        "(estimator.refine; 150 is the default fit, 0: off)")
+                        "(estimator.inference.refine; 150 is the default fit, 0: off)")
     p.set_defaults(func=_evaluate)
 
 

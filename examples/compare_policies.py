@@ -28,7 +28,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-
 ROWS = ("random", "centre_estimated", "sb3_estimated", "sb3_true", "centre_true")
 """Row keys, in table order."""
 
@@ -40,7 +39,7 @@ def compare(episodes: int = 100, seed: int = 10_000, sb3_estimated: str | None =
     import torch
 
     import cloth_env  # noqa: F401
-    from cloth_env.policies import evaluate, make_policy
+    from cloth_env.envs.policies import evaluate, make_policy
 
     torch.set_num_threads(1)
     env_kwargs = {"start_pool_seed": 1, **(env_kwargs or {})}  # held-out start states, as train_sb3 evaluates

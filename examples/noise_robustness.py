@@ -19,10 +19,10 @@ import numpy as np
 
 
 def main() -> None:
-    from estimator.evaluate import load_split, open_for_data
-    from estimator.inference import predict_batched
-    from estimator.metrics import mve_sym_cm
-    from estimator.train import run_checkpoint
+    from estimator.evaluation.evaluate import load_split, open_for_data
+    from estimator.evaluation.metrics import mve_sym_cm
+    from estimator.inference.state_estimator import predict_batched
+    from estimator.training.train import run_checkpoint
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)

@@ -58,9 +58,9 @@ def report(tally: dict[str, Any], limit: float, **header: Any) -> dict[str, Any]
 
 def probe_generator(samples: int, seed: int, limit: float) -> dict[str, Any]:
     """Generate ``samples`` default samples of shard 0 of ``seed``; per-step worst-edge figures while held."""
-    from cloth_env.camera import DepthCamera
-    from cloth_env.generator import GeneratorConfig, generate_shard
-    from cloth_env.sim import ClothSim
+    from cloth_env.data.generator import GeneratorConfig, generate_shard
+    from cloth_env.sim.camera import DepthCamera
+    from cloth_env.sim.simulator import ClothSim
 
     config = GeneratorConfig()
     sim = ClothSim(config.scene)

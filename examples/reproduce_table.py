@@ -21,9 +21,9 @@ import argparse
 import json
 from pathlib import Path
 
-from cloth_env.generator import GeneratorConfig, generate_dataset
-from estimator.evaluate import evaluate
-from estimator.train import TrainConfig, run_checkpoint, train
+from cloth_env.data.generator import GeneratorConfig, generate_dataset
+from estimator.evaluation.evaluate import evaluate
+from estimator.training.train import TrainConfig, run_checkpoint, train
 
 RUNS = {  # name: (model, cutout probability, model config overrides, other TrainConfig fields)
     "gat": ("gat", 0.5, {}, {}),
@@ -75,7 +75,7 @@ def main() -> None:
     parser.add_argument("--canonical-labels", action="store_true",
                         help="train on targets relabelled by the grid symmetry closest to the template")
     parser.add_argument("--rotate-prob", type=float, default=0.0,
-                        help="quarter-turn augmentation probability of every row (estimator.rotation) [0]")
+                        help="quarter-turn augmentation probability of every row (estimator.dataset.rotation) [0]")
     parser.add_argument("--depth-noise-std", type=float, default=0.0,
                         help="largest per-image std (m) of Gaussian depth noise on training images [0]")
     parser.add_argument("--train-samples", type=int, default=None,

@@ -146,7 +146,7 @@ def save_sac_checkpoint(model: Any, directory: Path) -> None:
     """Save ``model.zip``, ``replay_buffer.pkl`` and (if any) the ``VecNormalize`` statistics of an SB3
     model into ``directory``. Every file is first written under a temporary name, and only then are they all
     renamed into place, so a failed write (a full disk) leaves the previous checkpoint whole and consistent."""
-    from cloth_env.policies import NORMALIZE_FILE
+    from cloth_env.envs.policies import NORMALIZE_FILE
 
     directory.mkdir(parents=True, exist_ok=True)
     writers = [("model.zip", model.save), ("replay_buffer.pkl", model.save_replay_buffer)]
@@ -182,10 +182,14 @@ def train(config: TrainConfig) -> dict[str, Any]:
     import torch
     from stable_baselines3 import SAC
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import (
+        DummyVecEnv,
+        SubprocVecEnv,
+        VecNormalize,
+    )
 
     import cloth_env  # noqa: F401
-    from cloth_env.policies import NORMALIZE_FILE, SB3Policy, evaluate
+    from cloth_env.envs.policies import NORMALIZE_FILE, SB3Policy, evaluate
 
     torch.set_num_threads(1)
     out = Path(config.out)

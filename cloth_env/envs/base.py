@@ -3,8 +3,8 @@
 A task subclasses `ClothEnv`, defines its action space and `step`, and overrides `gripper_state` and
 `reset_task`. The base class owns:
 
-- the physics (`cloth_env.sim.ClothSim`, ``self.sim``) and the start states (`start_states`);
-- the top-down `cloth_env.camera.DepthCamera` that renders the depth image observations (created on first
+- the physics (`cloth_env.sim.simulator.ClothSim`, ``self.sim``) and the start states (`start_states`);
+- the top-down `cloth_env.sim.camera.DepthCamera` that renders the depth image observations (created on first
   use, so ``mesh_true`` environments never open a GL context unless they render);
 - the `EstimatorAdapter` for ``mesh_estimated`` (checked at construction, weights loaded on first use);
 - the observation vector (see `ObservationLayout`) and ``render()`` (``rgb_array`` / ``depth_array``).
@@ -28,12 +28,12 @@ from typing import Any, Iterator
 import gymnasium as gym
 import numpy as np
 
-from cloth_env.camera import DepthCamera, describe_camera
-from cloth_env.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.data.generator import GeneratorConfig
 from cloth_env.envs.estimator_adapter import EstimatorAdapter
 from cloth_env.envs.start_states import StartStates
-from cloth_env.generator import GeneratorConfig
-from cloth_env.sim import ClothSim
+from cloth_env.sim.camera import DepthCamera, camera_model
+from cloth_env.sim.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.sim.simulator import ClothSim
 
 OBS_MODES = ("mesh_estimated", "mesh_true", "depth")
 RENDER_MODES = ("rgb_array", "depth_array")
@@ -134,7 +134,7 @@ class ClothEnv(gym.Env):
         low, high = self.layout.bounds()
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
         self.estimator = (EstimatorAdapter(checkpoint, cloth.grid_n, (cam.height, cam.width), cloth.side,
-                                           torch_threads, describe_camera(cam))
+                                           torch_threads, camera_model(cam))
                           if obs_mode == "mesh_estimated" else None)
         generator = replace(start_generator or GeneratorConfig(), scene=self.scene)
         self.start_states = StartStates(start_states, generator, start_pool_size, start_pool_seed, cloth.num_vertices)

@@ -9,10 +9,10 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
-from cloth_env.config import SceneConfig
+from cloth_env.data.generator import GeneratorConfig
 from cloth_env.envs.base import ClothEnv, move_smooth
-from cloth_env.generator import GeneratorConfig
-from cloth_env.sim import SimulationUnstableError
+from cloth_env.sim.config import SceneConfig
+from cloth_env.sim.simulator import SimulationUnstableError
 
 ACTION_MODES = ("pick_lift", "picker")
 
@@ -113,7 +113,7 @@ class ClothLiftEnv(ClothEnv, EzPickle):
 
     ## Starting State
     A crumpled cloth at rest: a settled state of 1 to 4 random pick-lift-drag-release actions of
-    `cloth_env.generator` (see `cloth_env.envs.start_states` for the sources and the on-disk cache), turned
+    `cloth_env.data.generator` (see `cloth_env.envs.start_states` for the sources and the on-disk cache), turned
     by a yaw uniform in [0, 2 pi) about its centroid (``start_yaw``), both drawn from ``reset(seed=...)``.
     ``reset(options=...)`` takes ``start_index``, ``start_state`` (``(V, 3)`` m) and ``yaw``.
 

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from estimator.geometry.camera import CameraModel
+
 
 class EstimatorAdapter:
     """Depth image -> estimated cloth vertices for one environment.
@@ -25,18 +27,18 @@ class EstimatorAdapter:
         cloth_side: the environment's cloth side (m).
         torch_threads: torch intra-op threads, set when the weights load (process-wide); None keeps
             torch's setting. One thread per environment process is fastest on a shared CPU.
-        camera: the environment's `cloth_env.camera.describe_camera` dictionary, checked against the
+        camera: the environment's `estimator.geometry.camera.CameraModel`, checked against the
             camera the checkpoint was trained with (when it records one).
 
     Raises:
         FileNotFoundError: the default checkpoint is not shipped yet.
-        estimator.checkpoint.CheckpointError: the checkpoint does not fit the environment (says how).
+        estimator.network.checkpoint.CheckpointError: the checkpoint does not fit the environment (says how).
     """
 
     def __init__(self, checkpoint: str | os.PathLike | None, grid_n: int, image_size: tuple[int, int],
-                 cloth_side: float, torch_threads: int | None = 1, camera: dict[str, Any] | None = None):
-        from estimator.checkpoint import check_camera, check_compatible, checkpoint_paths, read_checkpoint_config
-        from estimator.inference import DEFAULT_CHECKPOINT
+                 cloth_side: float, torch_threads: int | None = 1, camera: CameraModel | None = None):
+        from estimator.inference.state_estimator import DEFAULT_CHECKPOINT
+        from estimator.network.checkpoint import check_fits, checkpoint_paths, read_checkpoint_config
 
         self.checkpoint = None if checkpoint is None else Path(checkpoint)
         weights, meta = checkpoint_paths(DEFAULT_CHECKPOINT if checkpoint is None else checkpoint)
@@ -46,9 +48,8 @@ class EstimatorAdapter:
                 f"{meta.name}) is missing: pass checkpoint='PATH.safetensors' (from `clothlift train`), or use "
                 "obs_mode='mesh_true' or 'depth'")
         config, doc = read_checkpoint_config(weights)
-        check_compatible(config, grid_n=grid_n, image_size=image_size, cloth_side=cloth_side,
-                         source=f"estimator checkpoint {meta}", target="the environment")
-        check_camera(doc, camera, source=f"estimator checkpoint {meta}", target="the environment")
+        check_fits(config, doc, grid_n=grid_n, image_size=image_size, cloth_side=cloth_side, camera=camera,
+                   source=f"estimator checkpoint {meta}", target="the environment")
         self.weights = weights
         self.grid_n, self.image_size, self.cloth_side = grid_n, tuple(image_size), cloth_side
         self.torch_threads = torch_threads
@@ -56,11 +57,11 @@ class EstimatorAdapter:
 
     @property
     def estimator(self) -> Any:
-        """The loaded `estimator.inference.ClothStateEstimator` (loads it on first use)."""
+        """The loaded `estimator.inference.state_estimator.ClothStateEstimator` (loads it on first use)."""
         if self._estimator is None:
             import torch
 
-            from estimator.inference import ClothStateEstimator
+            from estimator.inference.state_estimator import ClothStateEstimator
 
             if self.torch_threads is not None:
                 torch.set_num_threads(self.torch_threads)

@@ -1,7 +1,7 @@
 """Start states of the cloth tasks: crumpled cloths from the random pick-lift-drag-release generator.
 
 Every `cloth_env.envs.base.ClothEnv` starts an episode from a settled, crumpled cloth made by
-`cloth_env.generator.apply_action_in_view` (1 to 4 actions from the flat cloth, each kept in the
+`cloth_env.data.generator.apply_action_in_view` (1 to 4 actions from the flat cloth, each kept in the
 camera's view, as in the dataset). Generating one costs several simulated seconds (about 5 to 10 s of
 wall time on one core), so by default the states come from a *pool* that is generated on first use and
 cached on disk. The ``start_states`` argument of the environments chooses the source:
@@ -32,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from cloth_env.config import SceneConfig
-from cloth_env.camera import describe_camera
-from cloth_env.generator import GeneratorConfig, apply_action_in_view
-from cloth_env.sim import ClothSim, SimulationUnstableError
+from cloth_env.data.generator import GeneratorConfig, apply_action_in_view
+from cloth_env.sim.camera import camera_model
+from cloth_env.sim.config import SceneConfig
+from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
 
 SOURCES = ("cache", "generate")
 CACHE_VERSION = 2
@@ -58,7 +58,7 @@ def generate_start_state(sim: ClothSim, config: GeneratorConfig, seed: list[int]
     A sequence that makes the simulation unstable is replaced by the one seeded ``(*seed, try)``.
     """
     base = list(np.atleast_1d(seed).astype(np.int64).tolist())
-    view = describe_camera(config.scene.camera)
+    view = camera_model(config.scene.camera)
     for attempt in range(GENERATION_TRIES):
         rng = np.random.default_rng(base + [attempt])
         sim.reset()
@@ -76,7 +76,7 @@ def load_vertices(path: str | os.PathLike, num_vertices: int) -> np.ndarray:
     """``(N, V, 3)`` float32 vertices from a dataset directory or a ``.npy`` / ``.npz`` file, checked."""
     path = Path(path)
     if path.is_dir():
-        from estimator.dataset import read_manifest, read_shard
+        from estimator.dataset.storage import read_manifest, read_shard
 
         manifest = read_manifest(path)
         vertices = np.concatenate([read_shard(path / s["file"], s["sha256"])["vertices"]
@@ -208,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--grid", type=int, default=21, help="vertices per cloth side")
     parser.add_argument("--workers", type=int, default=1, help="parallel processes")
     args = parser.parse_args(argv)
-    from cloth_env.config import ClothConfig
+    from cloth_env.sim.config import ClothConfig
 
     print(fill_cache(args.count, args.pool_seed, SceneConfig(cloth=ClothConfig(grid_n=args.grid)),
                      workers=args.workers))

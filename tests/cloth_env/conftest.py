@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cloth_env.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.sim.config import CameraConfig, ClothConfig, SceneConfig
 
 SMALL_SCENE = SceneConfig(cloth=ClothConfig(grid_n=9), camera=CameraConfig(width=32, height=32))
 """9x9 vertices and 32x32 depth: the same task at about a tenth of the cost of the defaults."""
@@ -21,11 +21,12 @@ def env_files(tmp_path_factory) -> dict[str, Path]:
     """``{"start_states": .npy of (4, 81, 3) generator states, "checkpoint": tiny GAT .safetensors}``."""
     import torch
 
+    from cloth_env.data.generator import GeneratorConfig
     from cloth_env.envs.start_states import StartStates
-    from cloth_env.generator import GeneratorConfig
-    from cloth_env.sim import ClothSim
-    from estimator.checkpoint import save_checkpoint
-    from estimator.model import build_model, preset_config
+    from cloth_env.sim.simulator import ClothSim
+    from estimator.network.checkpoint import save_checkpoint
+    from estimator.network.config import preset_config
+    from estimator.network.model import build_model
 
     root = tmp_path_factory.mktemp("env_files")
     previous = os.environ.get("CLOTHLIFT_CACHE_DIR")

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from cloth_env.camera import DepthCamera, backproject, in_view, project
-from cloth_env.config import CameraConfig, SceneConfig
-from cloth_env.sim import ClothSim
+from cloth_env.sim.camera import DepthCamera, camera_model
+from cloth_env.sim.config import CameraConfig, SceneConfig
+from cloth_env.sim.simulator import ClothSim
 
 
 @pytest.fixture(scope="module")
@@ -20,13 +20,13 @@ def test_flat_cloth_depth_is_the_camera_to_surface_distance(flat):
     sim, camera = flat
     depth = camera.render(sim.data)
     assert depth.shape == (128, 128) and depth.dtype == np.float32
-    surface = camera.position[2] - (sim.vertices()[:, 2].mean() + sim.cloth.radius)
+    surface = camera.pinhole.position[2] - (sim.vertices()[:, 2].mean() + sim.cloth.radius)
     points = camera.backproject(depth).reshape(128, 128, 3)
     on_cloth = (np.abs(points[..., 0]) < 0.24) & (np.abs(points[..., 1]) < 0.24)
     assert on_cloth.sum() > 2500  # 53 x 53 pixels from 1.4 m
     assert np.abs(depth[on_cloth] - surface).max() < 0.002
     table = (np.abs(points[..., 0]) > 0.27) | (np.abs(points[..., 1]) > 0.27)
-    assert np.abs(depth[table] - camera.position[2]).max() < 0.002
+    assert np.abs(depth[table] - camera.pinhole.position[2]).max() < 0.002
 
 
 def test_backprojection_orientation_columns_are_x_rows_are_minus_y(flat):
@@ -55,28 +55,28 @@ def test_thesis_resolution_renders():
 
 def test_backproject_refuses_a_mismatched_image(flat):
     with pytest.raises(ValueError, match="renders"):
-        backproject(np.zeros((10, 10), np.float32), flat[1].describe())
+        flat[1].pinhole.backproject(np.zeros((10, 10), np.float32))
 
 
 def test_project_inverts_backproject_and_in_view_finds_points_outside_the_image(flat):
     sim, camera = flat
-    description = camera.describe()
+    pinhole = camera.pinhole
     depth = camera.render(sim.data)
     points = camera.backproject(depth)
     v, u = np.mgrid[0:128, 0:128] + 0.5
-    np.testing.assert_allclose(project(points, description), np.stack([u.ravel(), v.ravel()], -1), atol=1e-3)
-    assert in_view(sim.vertices(), description)
-    half_width = description["pos"][2] * 64 / description["fx"]  # the table edge of the image (m)
-    assert not in_view(np.array([[half_width + 0.01, 0.0, 0.0]]), description)
-    assert not in_view(np.array([[0.0, 0.0, 2.0]]), description)  # behind the camera
+    np.testing.assert_allclose(pinhole.project(points), np.stack([u.ravel(), v.ravel()], -1), atol=1e-3)
+    assert pinhole.in_view(sim.vertices())
+    half_width = pinhole.position[2] * 64 / pinhole.fx  # the table edge of the image (m)
+    assert not pinhole.in_view(np.array([[half_width + 0.01, 0.0, 0.0]]))
+    assert not pinhole.in_view(np.array([[0.0, 0.0, 2.0]]))  # behind the camera
+    assert pinhole.fovy_deg == pytest.approx(45.0) and type(pinhole).from_dict(pinhole.to_dict()) == pinhole
 
 
 def test_a_quarter_turn_of_the_cloth_is_a_quarter_turn_of_its_depth_image(flat):
-    from cloth_env.camera import describe_camera
-    from estimator.rotation import check_rotatable, rotate_quarter_turns
+    from estimator.dataset.rotation import check_rotatable, rotate_quarter_turns
 
     sim, camera = flat
-    check_rotatable(describe_camera(sim.config.camera))
+    check_rotatable(camera_model(sim.config.camera))
     sim.grasp(0, (0.15, 0.05))  # an asymmetric heap, off centre
     sim.move({0: (0.1, -0.05, 0.15)}, speed=0.5)
     sim.release()
@@ -95,4 +95,4 @@ def test_a_quarter_turn_of_the_cloth_is_a_quarter_turn_of_its_depth_image(flat):
         assert np.median(error) < 1e-4 and np.mean(error > 2e-3) < 0.01
     sim.reset()
     with pytest.raises(ValueError, match="square image"):
-        check_rotatable(describe_camera(CameraConfig(width=160, height=128)))
+        check_rotatable(camera_model(CameraConfig(width=160, height=128)))

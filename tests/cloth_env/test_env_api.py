@@ -25,7 +25,7 @@ def test_import_is_cheap_and_both_ids_make_the_env(small_kwargs):
     # a fresh interpreter that never imported cloth_env: the module-qualified id imports it
     code = (f"import gymnasium\nenv = gymnasium.make('cloth_env:ClothLift-v0', **{small_kwargs('mesh_true')!r})\n"
             "print(env.reset(seed=0)[0].shape, env.spec.max_episode_steps)\n")
-    code = "from cloth_env.config import *\n" + code
+    code = "from cloth_env.sim.config import *\n" + code
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     assert out.split() == ["(247,)", "200"]  # 81 * 3 + 4
 
@@ -89,8 +89,9 @@ def test_invalid_arguments_name_the_valid_values(small_kwargs):
 
 
 def test_mismatched_checkpoint_fails_at_construction_with_a_clear_error(small_kwargs, tmp_path):
-    from estimator.checkpoint import CheckpointError, save_checkpoint
-    from estimator.model import build_model, preset_config
+    from estimator.network.checkpoint import CheckpointError, save_checkpoint
+    from estimator.network.config import preset_config
+    from estimator.network.model import build_model
 
     wrong = save_checkpoint(tmp_path / "wrong", build_model(preset_config("tiny", grid_n=5)))  # 5x5, 128x128
     with pytest.raises(CheckpointError, match=r"5x5 template .* environment uses 9x9.*128x128 depth"):
@@ -98,8 +99,8 @@ def test_mismatched_checkpoint_fails_at_construction_with_a_clear_error(small_kw
 
 
 def test_missing_default_checkpoint_says_what_to_do(small_kwargs, tmp_path, monkeypatch):
-    import estimator.inference
+    import estimator.inference.state_estimator
 
-    monkeypatch.setattr(estimator.inference, "DEFAULT_CHECKPOINT", tmp_path / "not_shipped.safetensors")
+    monkeypatch.setattr(estimator.inference.state_estimator, "DEFAULT_CHECKPOINT", tmp_path / "not_shipped.safetensors")
     with pytest.raises(FileNotFoundError, match="pass checkpoint="):
         ClothLiftEnv(**{**small_kwargs("mesh_estimated"), "checkpoint": None})

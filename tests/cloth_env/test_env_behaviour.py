@@ -9,7 +9,7 @@ import pytest
 
 import cloth_env  # noqa: F401
 from cloth_env.envs.cloth_lift import ClothLiftEnv
-from cloth_env.policies import TrueCentrePolicy
+from cloth_env.envs.policies import TrueCentrePolicy
 
 MODES = [(o, a) for o in ("mesh_estimated", "mesh_true", "depth") for a in ("pick_lift", "picker")]
 
@@ -62,7 +62,7 @@ def test_unstable_simulation_truncates_and_the_next_reset_works(small_kwargs):
 
 @pytest.mark.parametrize("obs_mode,action_mode", MODES)
 def test_random_steps_give_finite_observations_inside_the_space(small_kwargs, obs_mode, action_mode):
-    """A short version of the 1,000-step check (`python -m cloth_env.bench_env --random-steps 1000`)."""
+    """A short version of the 1,000-step check (`python -m cloth_env.bench.env --random-steps 1000`)."""
     env = gym.make("ClothLift-v0", **small_kwargs(obs_mode, action_mode))
     env.action_space.seed(0)
     obs, _ = env.reset(seed=0)
@@ -168,8 +168,8 @@ def test_record_video_writes_a_file(small_kwargs, tmp_path):
 
 
 def test_start_states_cache_is_reused_and_keyed_by_config(env_files, small_scene):
+    from cloth_env.data.generator import GeneratorConfig
     from cloth_env.envs.start_states import StartStates
-    from cloth_env.generator import GeneratorConfig
 
     files = sorted((env_files["cache"] / "start_states").glob("*/state_*.npy"))
     assert len(files) == 4

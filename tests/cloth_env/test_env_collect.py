@@ -9,8 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from cloth_env.collect import add_collect_subcommand, collect_dataset
-from estimator.dataset import open_dataset, read_shard
+from cloth_env.data.collect import add_collect_subcommand, collect_dataset
+from estimator.dataset.storage import open_dataset, read_shard
 
 
 def _cli(argv: list[str]) -> int:

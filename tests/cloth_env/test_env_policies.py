@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from cloth_env.envs.cloth_lift import ClothLiftEnv
-from cloth_env.policies import EstimatedCentrePolicy, RandomPolicy, TrueCentrePolicy, evaluate, make_policy
+from cloth_env.envs.policies import (
+    EstimatedCentrePolicy,
+    RandomPolicy,
+    TrueCentrePolicy,
+    evaluate,
+    make_policy,
+)
 
 
 def test_centre_policies_pick_the_centre_vertex(small_kwargs):
@@ -55,7 +61,7 @@ def test_sb3_policy_applies_the_vecnormalize_statistics_saved_beside_the_model(s
     from stable_baselines3 import SAC
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from cloth_env.policies import NORMALIZE_FILE, SB3Policy
+    from cloth_env.envs.policies import NORMALIZE_FILE, SB3Policy
 
     env = ClothLiftEnv(**small_kwargs("mesh_true"))
     venv = VecNormalize(DummyVecEnv([lambda: env]), norm_obs=True, norm_reward=False)

@@ -7,9 +7,9 @@ import functools
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.logger import Logger
 
 import cloth_env  # noqa: F401
-from stable_baselines3.common.logger import Logger
 
 
 def test_async_vector_env_with_two_workers(small_kwargs):

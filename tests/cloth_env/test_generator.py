@@ -10,12 +10,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cloth_env.generator import GeneratorConfig, generate_dataset, generate_shard, random_action
-from cloth_env.camera import DepthCamera
-from cloth_env.sim import ClothSim
-from cloth_env.stats import dataset_stats, layer_separation
-from estimator.dataset import DatasetError, open_dataset
-from estimator.template import TemplateGraph
+from cloth_env.data.generator import (
+    GeneratorConfig,
+    generate_dataset,
+    generate_shard,
+    random_action,
+)
+from cloth_env.data.stats import dataset_stats, layer_separation
+from cloth_env.sim.camera import DepthCamera
+from cloth_env.sim.simulator import ClothSim
+from estimator.dataset.storage import DatasetError, open_dataset
+from estimator.geometry.grid import TemplateGraph
 
 SMALL = GeneratorConfig(shard_size=2, max_actions=2, lift_max=0.15)
 SAMPLES = 5  # 3 shards: 2 + 2 + 1
@@ -47,7 +52,7 @@ def test_same_seed_same_samples_whatever_the_worker_count(reference, tmp_path):
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert manifest["num_samples"] == SAMPLES and manifest["grid_n"] == 21
     assert sorted(sum(manifest["splits"].values(), [])) == list(range(SAMPLES))
-    assert manifest["camera"]["width"] == 128 and manifest["camera"]["pos"] == [0.0, 0.0, 1.4]
+    assert manifest["camera"]["width"] == 128 and manifest["camera"]["position"] == [0.0, 0.0, 1.4]
 
 
 def test_samples_hold_settled_wrinkled_states(reference):
@@ -78,7 +83,7 @@ def test_different_seeds_differ():
 
 def test_killed_generation_resumes_without_lost_or_duplicated_samples(reference, tmp_path):
     out = tmp_path / "killed"
-    code = ("import sys; from cloth_env.generator import generate_dataset, GeneratorConfig as G;"
+    code = ("import sys; from cloth_env.data.generator import generate_dataset, GeneratorConfig as G;"
             "generate_dataset(sys.argv[1], 5, G(shard_size=2, max_actions=2, lift_max=0.15), seed=3,"
             " show_progress=False)")
     process = subprocess.Popen([sys.executable, "-c", code, str(out)])
@@ -122,7 +127,7 @@ def _alive(pid):
 
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs Linux /proc")
 def test_sigterm_to_generation_stops_its_workers(tmp_path):
-    code = ("import sys; from cloth_env.generator import generate_dataset, GeneratorConfig as G;"
+    code = ("import sys; from cloth_env.data.generator import generate_dataset, GeneratorConfig as G;"
             "generate_dataset(sys.argv[1], 8, G(shard_size=2, max_actions=2, lift_max=0.15), seed=3, workers=2,"
             " show_progress=False)")
     process = subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "out")])
@@ -183,7 +188,7 @@ def test_layer_separation_finds_a_fold():
 
 
 def test_bench_generation_reports_speed_and_settled_stretch():
-    from cloth_env.bench import bench_generation
+    from cloth_env.bench.sim import bench_generation
 
     result = bench_generation(samples=2, seed=0)
     assert result["samples"] == 2 and result["samples_per_s_per_worker"] > 0
@@ -192,8 +197,8 @@ def test_bench_generation_reports_speed_and_settled_stretch():
 
 
 def test_bench_physics_drags_the_hanging_cloth_in_a_circle_within_10_percent_stretch():
-    from cloth_env.bench import bench_physics
-    from cloth_env.config import ClothConfig
+    from cloth_env.bench.sim import bench_physics
+    from cloth_env.sim.config import ClothConfig
 
     result = bench_physics(ClothConfig(), seconds=0.2)
     assert result["steps_per_s"] > 0 and result["real_time_factor"] > 0
@@ -201,11 +206,11 @@ def test_bench_physics_drags_the_hanging_cloth_in_a_circle_within_10_percent_str
 
 
 def test_an_action_whose_settled_cloth_over_stretches_is_undone():
-    from cloth_env.camera import describe_camera
-    from cloth_env.generator import apply_action_in_view
+    from cloth_env.data.generator import apply_action_in_view
+    from cloth_env.sim.camera import camera_model
 
     config = GeneratorConfig(max_settled_stretch=1.0, redraws=1)  # no settled cloth is that taut
     sim = ClothSim(config.scene)
     before = sim.vertices()
-    assert apply_action_in_view(sim, config, np.random.default_rng(0), describe_camera(config.scene.camera)) is None
+    assert apply_action_in_view(sim, config, np.random.default_rng(0), camera_model(config.scene.camera)) is None
     np.testing.assert_array_equal(sim.vertices(), before)

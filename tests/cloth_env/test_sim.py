@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from cloth_env.config import ClothConfig
-from cloth_env.generator import GeneratorConfig, apply_action, random_action
-from cloth_env.sim import ClothSim, SimulationUnstableError
+from cloth_env.data.generator import GeneratorConfig, apply_action, random_action
+from cloth_env.sim.config import ClothConfig
+from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
 
 
 @pytest.mark.parametrize("n", [21, 51])
@@ -23,7 +23,7 @@ def test_scene_compiles_with_row_major_flat_template(n):
 
 
 def test_thesis_preset_cloth_hangs_within_10_percent_stretch():
-    from cloth_env.config import scene_preset
+    from cloth_env.sim.config import scene_preset
 
     sim = ClothSim(scene_preset("thesis").cloth)
     assert sim.num_vertices == 2601 and sim.cloth.radius == pytest.approx(0.002)

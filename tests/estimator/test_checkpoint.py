@@ -3,9 +3,15 @@ import json
 import pytest
 import torch
 
-from estimator.checkpoint import CheckpointError, check_camera, load_checkpoint, save_checkpoint
-from estimator.inference import ClothStateEstimator
-from estimator.model import build_model, preset_config
+from estimator.inference.state_estimator import ClothStateEstimator
+from estimator.network.checkpoint import (
+    CheckpointError,
+    check_camera,
+    load_checkpoint,
+    save_checkpoint,
+)
+from estimator.network.config import preset_config
+from estimator.network.model import build_model
 
 
 def saved(tmp_path, arch="gat", **overrides):
@@ -64,13 +70,17 @@ def test_mismatched_or_corrupt_files_are_refused(tmp_path):
 
 
 def test_depth_from_another_camera_is_refused():
-    from cloth_env.camera import describe_camera
-    from cloth_env.config import CameraConfig
+    from cloth_env.sim.camera import camera_model
+    from cloth_env.sim.config import CameraConfig
 
-    trained = {"training": {"camera": describe_camera(CameraConfig())}}
-    check_camera(trained, describe_camera(CameraConfig()))
-    check_camera({"training": {}}, describe_camera(CameraConfig(position=(0.0, 0.0, 1.0))))  # nothing recorded
-    with pytest.raises(CheckpointError, match=r"another camera .*pos \[0.0, 0.0, 1.4\] vs \[0.0, 0.0, 1.0\]"):
-        check_camera(trained, describe_camera(CameraConfig(position=(0.0, 0.0, 1.0))))
-    with pytest.raises(CheckpointError, match="fovy_deg 45.0 vs 60.0"):
-        check_camera(trained, describe_camera(CameraConfig(fovy_deg=60.0)))
+    trained = {"training": {"camera": camera_model(CameraConfig()).to_dict()}}
+    check_camera(trained, camera_model(CameraConfig()))
+    check_camera({"training": {}}, camera_model(CameraConfig(position=(0.0, 0.0, 1.0))))  # nothing recorded
+    with pytest.raises(CheckpointError, match=r"another camera .*position \(0.0, 0.0, 1.4\) vs \(0.0, 0.0, 1.0\)"):
+        check_camera(trained, camera_model(CameraConfig(position=(0.0, 0.0, 1.0))))
+    with pytest.raises(CheckpointError, match="fx 154.5"):
+        check_camera(trained, camera_model(CameraConfig(fovy_deg=60.0)))
+    legacy = {"training": {"camera": {**camera_model(CameraConfig()).to_dict(), "far": 3.0}}}  # older manifests' keys
+    legacy["training"]["camera"]["pos"] = legacy["training"]["camera"].pop("position")
+    legacy["training"]["camera"].pop("zfar")
+    check_camera(legacy, camera_model(CameraConfig()))

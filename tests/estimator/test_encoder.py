@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from estimator.encoder import ResNetEncoder
+from estimator.network.encoder import ResNetEncoder
 
 
 @pytest.mark.parametrize("depth,width,dim", [(18, 8, 64), (34, 8, 64), (50, 4, 128)])

@@ -1,9 +1,11 @@
 import pytest
 import torch
 
-from estimator.checkpoint import CheckpointError, save_checkpoint
-from estimator.evaluate import evaluate, format_table, write_figures
-from estimator.model import build_model, preset_config
+from estimator.evaluation.evaluate import evaluate, format_table
+from estimator.evaluation.figures import write_figures
+from estimator.network.checkpoint import CheckpointError, save_checkpoint
+from estimator.network.config import preset_config
+from estimator.network.model import build_model
 
 
 def checkpoint(tmp_path, arch="gat", grid_n=5):
@@ -66,7 +68,7 @@ def test_figures_are_written(dataset_dir, tmp_path):
 
 
 def test_refined_predictions_are_scored_beside_the_raw_ones(dataset_dir, tmp_path):
-    from estimator.refine import RefineConfig
+    from estimator.inference.refine import RefineConfig
 
     result = evaluate(checkpoint(tmp_path), dataset_dir, "test", levels=(0.0,), shapes=("rect",), max_samples=2,
                       refine=RefineConfig(steps=5))

@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.gat import TemplateGAT, scatter_softmax
-from estimator.template import TemplateGraph
+from estimator.geometry.grid import TemplateGraph
+from estimator.network.gat import TemplateGAT, scatter_softmax
 
 
 def make_gat(template: TemplateGraph, seed: int = 0) -> TemplateGAT:

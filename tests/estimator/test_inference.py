@@ -2,9 +2,12 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.checkpoint import CheckpointError, save_checkpoint
-from estimator.inference import DEFAULT_CHECKPOINT, ClothStateEstimator
-from estimator.model import build_model, preset_config
+from estimator.geometry.camera import CameraModel
+from estimator.inference.depth_input import fill_missing
+from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, ClothStateEstimator
+from estimator.network.checkpoint import CheckpointError, save_checkpoint
+from estimator.network.config import preset_config
+from estimator.network.model import build_model
 
 
 @pytest.fixture(scope="module")
@@ -42,20 +45,45 @@ def test_predict_refuses_wrong_dtypes_and_shapes(estimator, bad, message):
         estimator.predict(bad)
 
 
-def test_predict_refuses_nan_inf_and_negative(estimator):
-    for value, message in ((np.nan, "NaN"), (np.inf, "NaN or infinite"), (-1.0, "negative")):
-        x = depth(32, 40)
-        x[3, 4] = value
+def test_missing_pixels_are_filled_from_their_neighbours(estimator):
+    clean = depth(32, 40)
+    holes = clean.copy()
+    holes[np.random.default_rng(1).random(holes.shape) < 0.03] = 0.0   # 3 % dropped pixels, as a real camera gives
+    holes[5, 7], holes[20, 30] = np.nan, np.inf
+    filled = fill_missing(torch.from_numpy(holes)[None])[0].numpy()
+    assert np.isfinite(filled).all() and (filled >= 0.9).all() and (filled <= 1.0).all()
+    valid = np.isfinite(holes) & (holes > 0)
+    assert np.array_equal(filled[valid], holes[valid])                 # valid pixels are kept as they are
+    assert np.isfinite(estimator.predict(holes)).all()
+    band = clean.copy()
+    band[:, 10:14] = 0.0                                               # a 4-pixel-wide gap is filled too
+    assert bool(torch.isfinite(fill_missing(torch.from_numpy(band)[None])).all())
+
+
+def test_predict_refuses_depth_that_cannot_come_from_the_camera(estimator):
+    for bad, message in ((np.zeros((32, 40), np.float32), "valid pixels"),
+                         (depth(32, 40) * 1000, "median is 9.*expected metres"),
+                         (depth(32, 40) * 10, "median is 9.*expected metres"),
+                         (-depth(32, 40), "negative")):
         with pytest.raises(ValueError, match=message):
-            estimator.predict(x)
+            estimator.predict(bad)
     with pytest.raises(TypeError, match="numpy array or torch tensor"):
         estimator.predict([[0.9] * 40] * 32)
 
 
-def test_check_compatible_names_the_mismatch(estimator):
-    estimator.check_compatible(grid_n=5, image_size=(32, 40))
+def test_the_training_camera_bounds_the_depth(estimator):
+    camera = CameraModel(40, 32, 38.6, 38.6, 20.0, 16.0, (0.0, 0.0, 1.4), znear=0.2, zfar=1.5).to_dict()
+    with_camera = ClothStateEstimator(estimator.model, {"training": {"camera": camera}})
+    x = depth(32, 40)
+    x[0, :5] = 1.9                                                     # beyond the far plane
+    with pytest.raises(ValueError, match=r"outside the camera's range.*0.2 to 1.5 m"):
+        with_camera.predict(x)
+
+
+def test_check_fits_names_the_mismatch(estimator):
+    estimator.check_fits(grid_n=5, image_size=(32, 40))
     with pytest.raises(CheckpointError, match="5x5 template"):
-        estimator.check_compatible(grid_n=21)
+        estimator.check_fits(grid_n=21)
 
 
 def test_to_device_round_trip(estimator):
@@ -77,8 +105,7 @@ def test_default_loads_the_shipped_checkpoint_or_says_how_to_make_it():
 def test_predict_refined_needs_the_training_camera(estimator, tmp_path):
     with pytest.raises(ValueError, match="camera"):
         estimator.predict_refined(depth(32, 40))
-    camera = {"width": 40, "height": 32, "fx": 38.6, "fy": 38.6, "cx": 20.0, "cy": 16.0, "pos": [0.0, 0.0, 1.4],
-              "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]}
+    camera = CameraModel(40, 32, 38.6, 38.6, 20.0, 16.0, (0.0, 0.0, 1.4)).to_dict()
     with_camera = ClothStateEstimator(estimator.model, {"training": {"camera": camera}})
     refined = with_camera.predict_refined(np.full((2, 32, 40), 1.39, np.float32))
     assert refined.shape == (2, 25, 3) and refined.dtype == np.float32 and np.isfinite(refined).all()

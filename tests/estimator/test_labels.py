@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
-from estimator.evaluate import evaluate, load_split
-from estimator.inference import ClothStateEstimator, predict_batched
-from estimator.metrics import summary
-from estimator.template import TemplateGraph, canonical_labels, grid_symmetries
-from estimator.train import TrainConfig, train
+from estimator.evaluation.evaluate import evaluate, load_split
+from estimator.evaluation.metrics import summary
+from estimator.geometry.grid import TemplateGraph, canonical_labels, grid_symmetries
+from estimator.inference.state_estimator import ClothStateEstimator, predict_batched
+from estimator.training.train import TrainConfig, train
 
 
 def test_every_relabelling_of_a_mesh_gives_the_same_canonical_mesh(synthetic):

@@ -2,9 +2,20 @@ import numpy as np
 import pytest
 import torch
 
-from estimator.metrics import (best_symmetry, l1, l1_loss, mve_cm, mve_sym_cm, p2s_cm, per_sample_mve_sym,
-                               per_sample_p2s, per_vertex_error_sym, point_to_mesh_distance, summary)
-from estimator.template import TemplateGraph, grid_symmetries
+from estimator.evaluation.metrics import (
+    best_symmetry,
+    l1,
+    l1_loss,
+    mve_cm,
+    mve_sym_cm,
+    p2s_cm,
+    per_sample_mve_sym,
+    per_sample_p2s,
+    per_vertex_error_sym,
+    point_to_mesh_distance,
+    summary,
+)
+from estimator.geometry.grid import TemplateGraph, grid_symmetries
 
 
 def lifted_grid(n: int = 5) -> np.ndarray:

@@ -1,10 +1,12 @@
+import dataclasses
+
+import numpy as np
 import pytest
 import torch
 
-import numpy as np
-
-from estimator.model import ModelConfig, PRESETS, build_model, count_parameters, preset_config
-from estimator.projection import normalized_projection, project
+from estimator.geometry.camera import CameraModel
+from estimator.network.config import PRESETS, ModelConfig, preset_config
+from estimator.network.model import build_model, count_parameters
 
 
 def tiny(**overrides) -> ModelConfig:
@@ -66,24 +68,23 @@ def test_config_round_trips_through_a_dict():
     assert ModelConfig.from_dict(c.to_dict()) == c
 
 
-def top_down_camera(size: int = 32, height: float = 1.0) -> dict:
+def top_down_camera(size: int = 32, height: float = 1.0) -> CameraModel:
     """A camera straight above the origin (the scene's orientation), seeing +-0.4 m at the table."""
     f = size / 2 / (0.4 / height)
-    return {"width": size, "height": size, "fx": f, "fy": f, "cx": size / 2, "cy": size / 2, "pos": [0.0, 0.0, height],
-            "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]}
+    return CameraModel(size, size, f, f, size / 2, size / 2, (0.0, 0.0, height))
 
 
 def test_normalized_projection_matches_the_pinhole_model():
-    camera = top_down_camera()
-    camera["world_from_camera"] = [[1.0, 0.0, 0.0], [0.0, -0.8, 0.6], [0.0, -0.6, -0.8]]  # tilted works too
+    tilted = ((1.0, 0.0, 0.0), (0.0, -0.8, 0.6), (0.0, -0.6, -0.8))  # tilted works too
+    camera = dataclasses.replace(top_down_camera(), world_from_camera=tilted)
     points = np.random.default_rng(0).uniform([-0.3, -0.3, 0.0], [0.3, 0.3, 0.2], (50, 3))
-    hom = np.concatenate([points, np.ones((50, 1))], -1) @ normalized_projection(camera).T
-    np.testing.assert_allclose((hom[:, :2] / hom[:, 2:] + 1) * 16, project(points, camera), atol=1e-9)
+    hom = np.concatenate([points, np.ones((50, 1))], -1) @ camera.normalized_projection().T
+    np.testing.assert_allclose((hom[:, :2] / hom[:, 2:] + 1) * 16, camera.project(points), atol=1e-9)
 
 
 def pixel_model(**overrides):
     camera = top_down_camera()
-    return build_model(tiny(pixel_features=4, pixel_projection=tuple(normalized_projection(camera).ravel()),
+    return build_model(tiny(pixel_features=4, pixel_projection=tuple(camera.normalized_projection().ravel()),
                             cloth_z0=0.005, depth_mean=1.0, depth_std=0.1, **overrides)).eval(), camera
 
 
@@ -91,7 +92,7 @@ def test_pixel_features_see_the_depth_under_each_vertex():
     model, camera = pixel_model()
     template = model.template
     depth = torch.ones(1, 32, 32)
-    u, v = np.floor(project(template.vertices[12], camera)).astype(int)  # the centre vertex's pixel
+    u, v = np.floor(camera.project(template.vertices[12])).astype(int)  # the centre vertex's pixel
     depth[0, v - 1:v + 2, u - 1:u + 2] = 0.9  # a 10 cm bump under the centre vertex only
     with torch.no_grad():
         f, maps = model.features(depth)

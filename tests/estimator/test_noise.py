@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from estimator.noise import depth_noise
-from estimator.train import TrainConfig
+from estimator.dataset.noise import depth_noise
+from estimator.training.train import TrainConfig
 
 
 def test_each_image_gets_its_own_noise_level_up_to_the_maximum():

@@ -1,20 +1,19 @@
 import numpy as np
 import pytest
 
-from estimator.projection import backproject, project, visible_vertices
+from estimator.geometry.camera import CameraModel, visible_vertices
 
-CAMERA = {"width": 64, "height": 64, "fx": 77.25, "fy": 77.25, "cx": 32.0, "cy": 32.0, "pos": [0.0, 0.0, 1.4],
-          "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]}
+CAMERA = CameraModel(64, 64, 77.25, 77.25, 32.0, 32.0, (0.0, 0.0, 1.4))
 
 
 def test_back_projected_pixels_project_to_their_centres():
     depth = np.full((64, 64), 1.3, np.float32)
     depth[10:20, 30:50] = 1.1
-    points = backproject(depth, CAMERA)
-    uv = project(points, CAMERA).reshape(64, 64, 2)
+    points = CAMERA.backproject(depth)
+    uv = CAMERA.project(points).reshape(64, 64, 2)
     rows, cols = np.mgrid[0:64, 0:64] + 0.5
     assert np.allclose(uv[..., 0], cols, atol=1e-4) and np.allclose(uv[..., 1], rows, atol=1e-4)
-    assert np.isnan(project(np.array([[0.0, 0.0, 2.0]]), CAMERA)).all()  # behind the camera
+    assert np.isnan(CAMERA.project(np.array([[0.0, 0.0, 2.0]]))).all()  # behind the camera
 
 
 def test_a_layer_under_another_is_hidden_and_the_top_one_visible():

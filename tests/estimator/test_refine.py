@@ -1,12 +1,11 @@
 import numpy as np
 import pytest
 
-from estimator.projection import project
-from estimator.refine import RefineConfig, refine_to_depth
-from estimator.template import TemplateGraph
+from estimator.geometry.camera import CameraModel
+from estimator.geometry.grid import TemplateGraph
+from estimator.inference.refine import RefineConfig, refine_to_depth
 
-CAMERA = {"width": 64, "height": 64, "fx": 77.25, "fy": 77.25, "cx": 32.0, "cy": 32.0, "pos": [0.0, 0.0, 1.4],
-          "world_from_camera": [[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]]}
+CAMERA = CameraModel(64, 64, 77.25, 77.25, 32.0, 32.0, (0.0, 0.0, 1.4))
 RADIUS = 0.004
 
 
@@ -14,8 +13,8 @@ def flat_cloth_depth(template: TemplateGraph, shift_x: float) -> tuple[np.ndarra
     """A flat cloth lying on the table moved by ``shift_x`` (m): its vertices (V, 3) and depth (64, 64)."""
     truth = template.vertices + np.array([shift_x, 0.0, 0.0], np.float32)
     depth = np.full((64, 64), 1.4, np.float32)
-    lo = project(truth.min(0, keepdims=True), CAMERA)[0]
-    hi = project(truth.max(0, keepdims=True), CAMERA)[0]
+    lo = CAMERA.project(truth.min(0, keepdims=True))[0]
+    hi = CAMERA.project(truth.max(0, keepdims=True))[0]
     (c0, c1), (r0, r1) = sorted((lo[0], hi[0])), sorted((lo[1], hi[1]))
     depth[int(np.ceil(r0)):int(r1), int(np.ceil(c0)):int(c1)] = 1.4 - 2 * RADIUS  # the cloth's top surface
     return truth, depth

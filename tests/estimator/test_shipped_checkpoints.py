@@ -3,13 +3,12 @@
 import numpy as np
 import pytest
 
-from cloth_env.camera import DepthCamera, describe_camera
-from cloth_env.config import SceneConfig
-from cloth_env.generator import GeneratorConfig, apply_action_in_view
-from cloth_env.sim import ClothSim
-from estimator.checkpoint import check_camera
-from estimator.inference import DEFAULT_CHECKPOINT, ClothStateEstimator
-from estimator.metrics import mve_cm
+from cloth_env.data.generator import GeneratorConfig, apply_action_in_view
+from cloth_env.sim.camera import DepthCamera, camera_model
+from cloth_env.sim.config import SceneConfig
+from cloth_env.sim.simulator import ClothSim
+from estimator.evaluation.metrics import mve_cm
+from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, ClothStateEstimator
 
 SHIPPED = [DEFAULT_CHECKPOINT, DEFAULT_CHECKPOINT.with_name("estimator_mlp.safetensors")]
 
@@ -25,7 +24,7 @@ def fresh_samples():
         sim.reset()
         rng = np.random.default_rng([99, seed])
         for _ in range(2):
-            assert apply_action_in_view(sim, GeneratorConfig(), rng, camera.describe()) is not None
+            assert apply_action_in_view(sim, GeneratorConfig(), rng, camera.pinhole) is not None
         depth.append(camera.render(sim.data))
         vertices.append(sim.vertices())
     camera.close()
@@ -36,13 +35,12 @@ def fresh_samples():
 def test_shipped_checkpoint_fits_the_default_scene(path, fresh_samples):
     est = ClothStateEstimator.from_checkpoint(path)
     scene = SceneConfig()
-    est.check_compatible(grid_n=scene.cloth.grid_n, image_size=(scene.camera.height, scene.camera.width),
-                         cloth_side=scene.cloth.side)
-    check_camera(est.info, describe_camera(scene.camera))
+    est.check_fits(grid_n=scene.cloth.grid_n, image_size=(scene.camera.height, scene.camera.width),
+                   cloth_side=scene.cloth.side, camera=camera_model(scene.camera))
     assert est.info["training"]["camera"] is not None
     depth, vertices = fresh_samples
     # Test-split mean 6.7 cm (GAT) / 6.9 cm (MLP); predicting the mean training shape gives 18.4 cm.
-    assert mve_cm(est.predict(depth), vertices) < 11.0  # 6.9 cm (GAT) and 7.1 cm (MLP) in session 7
+    assert mve_cm(est.predict(depth), vertices) < 11.0  # 6.9 cm (GAT) and 7.1 cm (MLP) here
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])

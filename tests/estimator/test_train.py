@@ -7,9 +7,10 @@ import torch
 from safetensors.torch import load_file
 
 from estimator.cli import main as cli_main
-from estimator.metrics import l1_loss
-from estimator.model import build_model, preset_config
-from estimator.train import TrainConfig, lr_at, train
+from estimator.evaluation.metrics import l1_loss
+from estimator.network.config import preset_config
+from estimator.network.model import build_model
+from estimator.training.train import TrainConfig, lr_at, train
 
 
 def test_a_tiny_model_overfits_16_samples(synthetic):
@@ -94,8 +95,8 @@ def test_quarter_turn_augmentation_trains_and_refuses_a_camera_it_does_not_fit(d
 def test_a_pixel_feature_gat_takes_the_data_camera_and_trains_with_the_resampling_loss(dataset_dir, tmp_path):
     import shutil
 
-    from estimator.checkpoint import load_checkpoint
-    from estimator.projection import normalized_projection
+    from estimator.dataset import camera_of
+    from estimator.network.checkpoint import load_checkpoint
 
     data = tmp_path / "data"
     shutil.copytree(dataset_dir, data)
@@ -107,7 +108,7 @@ def test_a_pixel_feature_gat_takes_the_data_camera_and_trains_with_the_resamplin
     looked = train(quick(data, tmp_path / "looked", model_overrides=pixel, resample_loss_weight=1.0))
     model, doc = load_checkpoint(looked)
     np.testing.assert_allclose(np.reshape(model.config.pixel_projection, (3, 4)),
-                               normalized_projection(manifest["camera"]), rtol=1e-6)
+                               camera_of(manifest).normalized_projection(), rtol=1e-6)
     a, b = (json.loads(p.with_suffix(".json").read_text())["training"] for p in (plain, looked))
     assert b["train_config"]["resample_loss_weight"] == 1.0
     assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
@@ -141,7 +142,7 @@ def test_noise_robustness_example_reports_the_clean_error_and_more_with_noise(da
                                                                                capsys, load_example):
     import sys
 
-    from estimator.evaluate import evaluate
+    from estimator.evaluation.evaluate import evaluate
 
     checkpoint = train(quick(dataset_dir, tmp_path / "run"))
     module = load_example("noise_robustness")
@@ -158,9 +159,9 @@ def test_noise_robustness_example_reports_the_clean_error_and_more_with_noise(da
 def test_bf16_on_a_cpu_without_native_bfloat16_warns_and_still_trains(dataset_dir, tmp_path, monkeypatch, native):
     import warnings
 
-    import estimator.train as train_module
+    import estimator.machine as machine_module
 
-    monkeypatch.setattr(train_module, "cpu_has_native_bf16", lambda: native)
+    monkeypatch.setattr(machine_module, "cpu_has_native_bf16", lambda: native)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         weights = train(quick(dataset_dir, tmp_path / "run", bf16=True))

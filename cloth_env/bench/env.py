@@ -1,0 +1,154 @@
+"""``clothlift bench env``: ``ClothLift-v0`` steps per second in every action and observation mode, with
+the share of step time spent in physics, rendering (the observation's depth image) and estimation.
+
+Figures are for one process with one torch thread (per core), random actions, at the environment's
+defaults (21x21 cloth, 128x128 depth, the default estimator architecture). ``steps_per_s`` counts step()
+time only, ``steps_per_s_with_resets`` adds the resets; the shares are of steps plus resets (render and
+estimate run in both). Start states come from a 4-state cache pool, generated before timing on first use.
+Without the shipped estimator checkpoint, an untrained checkpoint of the default architecture stands in
+(the same compute).
+
+``python -m cloth_env.bench.env --random-steps 1000`` runs the 1,000-random-step check of every mode
+instead: it counts observations that are non-finite or outside the observation space (must be 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ACTION_MODES = ("pick_lift", "picker")
+OBS_MODES = ("mesh_estimated", "mesh_true", "depth")
+
+
+def _checkpoint(tmp: Path) -> tuple[str | None, str]:
+    from estimator.inference.state_estimator import DEFAULT_CHECKPOINT
+
+    if DEFAULT_CHECKPOINT.is_file():
+        return None, f"shipped {DEFAULT_CHECKPOINT.name}"
+    from estimator.network.checkpoint import save_checkpoint
+    from estimator.network.config import preset_config
+    from estimator.network.model import build_model
+
+    weights = save_checkpoint(tmp / "untrained", build_model(preset_config("default", cloth_z0=0.004)))
+    return str(weights), "untrained default preset (the shipped checkpoint is missing; same compute)"
+
+
+def bench_mode(action_mode: str, obs_mode: str, steps: int, seed: int = 0, **env_kwargs: Any) -> dict[str, float]:
+    """Time ``steps`` random steps of one mode; steps/s and the physics / render / estimate shares."""
+    from cloth_env.envs.cloth_lift import ClothLiftEnv
+
+    env = ClothLiftEnv(obs_mode=obs_mode, action_mode=action_mode, **env_kwargs)
+    for index in range(min(4, env.start_states.pool_size or 0)):
+        env.reset(options={"start_index": index})  # warm-up: fills the start-state cache, opens GL, loads torch
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    env.timings.clear()
+    step_time = reset_time = 0.0
+    resets = done_steps = 0
+    while done_steps < steps:
+        start = time.perf_counter()
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        step_time += time.perf_counter() - start
+        done_steps += 1
+        if terminated or truncated:
+            start = time.perf_counter()
+            env.reset()
+            reset_time += time.perf_counter() - start
+            resets += 1
+    t = dict(env.timings)
+    env.close()
+    total = step_time + reset_time  # render and estimate also run in reset(); shares are of this total
+    return {"steps_per_s": done_steps / step_time, "steps_per_s_with_resets": done_steps / total,
+            "step_s": step_time / done_steps, "physics_share": t.get("physics", 0.0) / total,
+            "render_share": t.get("render", 0.0) / total, "estimate_share": t.get("estimate", 0.0) / total,
+            "reset_s": reset_time / max(1, resets), "steps": done_steps}
+
+
+def bench_env(quick: bool = False) -> dict[str, Any]:
+    """All modes as one JSON-able dictionary (key ``pick_lift_mesh_estimated_steps_per_s`` and friends)."""
+    import torch
+
+    from estimator.machine import machine_info
+
+    torch.set_num_threads(1)
+    result: dict[str, Any] = {"machine": machine_info("cpu")}
+    with tempfile.TemporaryDirectory() as tmp:
+        checkpoint, note = _checkpoint(Path(tmp))
+        result["estimator_checkpoint"] = note
+        for action_mode in ACTION_MODES:
+            steps = (3 if quick else 8) if action_mode == "pick_lift" else (20 if quick else 60)
+            for obs_mode in OBS_MODES:
+                figures = bench_mode(action_mode, obs_mode, steps, checkpoint=checkpoint, start_pool_size=4)
+                for key, value in figures.items():
+                    result[f"{action_mode}_{obs_mode}_{key}"] = round(value, 4) if isinstance(value, float) else value
+    return result
+
+
+def random_steps_check(steps: int = 1000, action_modes: tuple[str, ...] = ACTION_MODES,
+                       obs_modes: tuple[str, ...] = OBS_MODES, seed: int = 0, **env_kwargs: Any) -> dict[str, Any]:
+    """``steps`` random steps per mode; counts of bad observations (must be 0), resets and unstable ends."""
+    import gymnasium as gym
+
+    import cloth_env  # noqa: F401
+
+    result: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        if "mesh_estimated" in obs_modes and "checkpoint" not in env_kwargs:
+            env_kwargs["checkpoint"] = _checkpoint(Path(tmp))[0]
+        for action_mode in action_modes:
+            for obs_mode in obs_modes:
+                env = gym.make("ClothLift-v0", obs_mode=obs_mode, action_mode=action_mode, **env_kwargs)
+                env.action_space.seed(seed)
+                obs, _ = env.reset(seed=seed)
+                bad = resets = unstable = 0
+                started = time.perf_counter()
+                for _ in range(steps):
+                    obs, _, terminated, truncated, info = env.step(env.action_space.sample())
+                    bad += int(not (np.isfinite(obs).all() and env.observation_space.contains(obs)))
+                    unstable += int(info["sim_unstable"])
+                    if terminated or truncated:
+                        obs, _ = env.reset()
+                        resets += 1
+                env.close()
+                result[f"{action_mode}_{obs_mode}"] = {"steps": steps, "bad_observations": bad, "resets": resets,
+                                                       "unstable": unstable,
+                                                       "seconds": round(time.perf_counter() - started, 1)}
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps (noisier figures)")
+    parser.add_argument("--random-steps", type=int, default=0, help="run the N-random-step check instead")
+    parser.add_argument("--action-modes", nargs="+", default=list(ACTION_MODES), choices=ACTION_MODES)
+    parser.add_argument("--obs-modes", nargs="+", default=list(OBS_MODES), choices=OBS_MODES)
+    parser.add_argument("--small", action="store_true", help="the tests' 9x9 cloth and 32x32 depth (random-steps only)")
+    args = parser.parse_args(argv)
+    if args.random_steps:
+        kwargs: dict[str, Any] = {"start_pool_size": 8}
+        if args.small:
+            from cloth_env.sim.config import CameraConfig, ClothConfig, SceneConfig
+            from estimator.network.checkpoint import save_checkpoint
+            from estimator.network.config import preset_config
+            from estimator.network.model import build_model
+
+            kwargs["scene"] = SceneConfig(cloth=ClothConfig(grid_n=9), camera=CameraConfig(width=32, height=32))
+            tmp = Path(tempfile.mkdtemp())
+            kwargs["checkpoint"] = str(save_checkpoint(tmp / "tiny", build_model(preset_config(
+                "tiny", grid_n=9, image_height=32, image_width=32, cloth_z0=0.004))))
+        result = random_steps_check(args.random_steps, tuple(args.action_modes), tuple(args.obs_modes), **kwargs)
+    else:
+        result = bench_env(quick=args.quick)
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

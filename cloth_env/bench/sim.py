@@ -1,0 +1,85 @@
+"""`clothlift bench sim`: physics, rendering and generation throughput on this machine."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from cloth_env.data.generator import GeneratorConfig, generate_shard
+from cloth_env.sim.camera import DepthCamera
+from cloth_env.sim.config import (
+    PRESETS,
+    CameraConfig,
+    ClothConfig,
+    SceneConfig,
+    scene_preset,
+)
+from cloth_env.sim.simulator import ClothSim
+from estimator.geometry.grid import TemplateGraph
+
+
+def bench_physics(cloth: ClothConfig, seconds: float = 1.0) -> dict[str, float]:
+    """Steps/s and real-time factor while a one-point grasp holds the cloth up and drags it in a circle."""
+    sim = ClothSim(cloth)
+    sim.grasp(0, (0.1, 0.0))
+    sim.move({0: (0.1, 0.0, 0.3)}, 0.5)  # warm-up: the cloth hangs where the circle starts
+    dt, steps = sim.cloth.timestep, int(seconds / sim.cloth.timestep)
+    start = time.perf_counter()
+    for k in range(steps):
+        angle = 2 * np.pi * k * dt
+        sim.data.mocap_pos[0] = (0.1 * np.cos(angle), 0.1 * np.sin(angle), 0.3)
+        sim.step()
+    wall = time.perf_counter() - start
+    return {"steps_per_s": steps / wall, "real_time_factor": steps * dt / wall,
+            "max_edge_stretch": float(sim.edge_stretch().max())}
+
+
+def bench_depth(size: int, frames: int = 30) -> float:
+    """Depth frames per second at ``size`` x ``size`` of a crumpled cloth."""
+    scene = SceneConfig(camera=CameraConfig(width=size, height=size))
+    sim = ClothSim(scene)
+    camera = DepthCamera(sim.model, scene.camera)
+    camera.render(sim.data)
+    start = time.perf_counter()
+    for _ in range(frames):
+        camera.render(sim.data)
+    rate = frames / (time.perf_counter() - start)
+    camera.close()
+    return rate
+
+
+def bench_generation(samples: int = 16, seed: int = 0, config: GeneratorConfig | None = None) -> dict[str, float]:
+    """Samples per second of one worker running the generator (physics, view check, depth rendering), the
+    simulated seconds per sample, and the longest edge of each settled sample over its rest length
+    (median and worst), so that speed is never bought with stretch. ``config``: the defaults if None."""
+    config = config or GeneratorConfig()
+    sim = ClothSim(config.scene)
+    camera = DepthCamera(sim.model, config.scene.camera)
+    start = time.perf_counter()
+    arrays, _ = generate_shard(sim, camera, config, seed, 0, samples)
+    wall = time.perf_counter() - start
+    camera.close()
+    done = len(arrays["depth"])
+    simulated = sim.steps_taken * sim.cloth.timestep
+    template = TemplateGraph(config.scene.cloth.grid_n, config.scene.cloth.side)
+    stretch = template.edge_stretch(arrays["vertices"]).max(axis=1)
+    return {"samples_per_s_per_worker": done / wall, "simulated_s_per_sample": simulated / done, "samples": done,
+            "settled_edge_stretch_median": float(np.median(stretch)), "settled_edge_stretch_max": float(stretch.max())}
+
+
+def bench_sim(quick: bool = False) -> dict[str, Any]:
+    """All simulation figures as one JSON-able dictionary, with the ``machine`` they were measured on (this
+    project's CPU has changed between sessions: compare figures only from the same CPU)."""
+    from estimator.machine import machine_info
+
+    seconds = 0.5 if quick else 2.0
+    result: dict[str, Any] = {"machine": machine_info("cpu")}
+    for preset in PRESETS:  # 21x21 at a 5 ms step, 51x51 at 2.5 ms
+        cloth = scene_preset(preset).cloth
+        result[f"physics_{cloth.grid_n}x{cloth.grid_n}"] = bench_physics(cloth, seconds if preset == "default" else 0.1)
+    for size in (128, 1080):
+        result[f"depth_fps_{size}"] = bench_depth(size, 10 if quick or size > 512 else 50)
+    result.update(bench_generation(4 if quick else 32))
+    return result

@@ -1,0 +1,219 @@
+"""``clothlift collect``: a dataset of the cloth states a policy visits in a gymnasium cloth environment.
+
+Writes the same format as ``clothlift generate`` (`estimator.dataset.storage`), so the estimator can be trained on
+the states a user's own policy produces: one sample per observation of an episode (``step`` 0 is the start
+state, ``step`` t the state after the t-th action), ``depth`` from the environment's camera and the
+simulator's true ``vertices``. ``action`` encodes the action that led to the sample as the dataset's
+``(2, 5)`` rows: ``pick_lift`` gives ``[pick_x, pick_y, height_cap, 0, 0]`` (m), ``picker`` gives the picker's
+``[x, y, z]`` after the step and NaN drags; the start state and the unused second hand are NaN.
+
+Shard ``k`` holds episodes ``k * EPISODES_PER_SHARD + j`` reset with seeds drawn from ``(seed, k, j)``, so the
+data does not depend on the worker count and an interrupted run resumes by collecting only the shards
+whose files are missing (rerun the same command). Episodes cut short by an unstable simulation keep
+their samples before the failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from cloth_env.data.shard_pool import run_shards
+from estimator.dataset import storage
+
+EPISODES_PER_SHARD = 1000
+"""Sequence-id stride between shards (a shard never holds more episodes than this)."""
+SPLIT_FRACTIONS = (0.8, 0.1, 0.1)
+
+
+def _jsonable(value: Any) -> Any:
+    if dataclasses.is_dataclass(value):
+        return dataclasses.asdict(value)  # SceneConfig / GeneratorConfig: the environments accept the dicts
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"env_kwargs value {value!r} is not JSON-able")
+
+
+def default_obs_mode(policy: str) -> str:
+    """``mesh_true`` for policies that ignore the observation (no estimator cost), else ``mesh_estimated``."""
+    return "mesh_true" if policy in ("random", "centre_true") else "mesh_estimated"
+
+
+def _encode_action(env: Any, action: np.ndarray) -> np.ndarray:
+    row = np.full((2, 5), np.nan, dtype=np.float32)
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    if env.action_mode == "pick_lift":
+        row[0] = [*(a * env.pick_workspace), env.height_cap, 0.0, 0.0]
+    else:
+        row[0, :3] = env.gripper_state()[:3]
+    return row
+
+
+def collect_shard(env: Any, policy: Any, seed: int, shard: int, count: int, progress: Any = None
+                  ) -> dict[str, np.ndarray]:
+    """The ``count`` samples of shard ``shard`` (see the module docstring) as `estimator.dataset.storage` arrays."""
+    unwrapped, rows = env.unwrapped, {k: [] for k in storage.SHARD_KEYS}
+
+    def record(action_row: np.ndarray, sequence: int, step: int) -> None:
+        for key, value in (("depth", unwrapped.depth_image()), ("vertices", unwrapped.sim.vertices()),
+                           ("action", action_row), ("sequence", sequence), ("step", step)):
+            rows[key].append(value)
+        if progress is not None:
+            progress.put(1)
+
+    j = 0
+    while len(rows["depth"]) < count:
+        if j >= EPISODES_PER_SHARD:
+            raise RuntimeError(f"shard {shard} needs more than {EPISODES_PER_SHARD} episodes; lower the shard size")
+        episode_seed = int(np.random.SeedSequence([seed, shard, j]).generate_state(1)[0])
+        sequence, j = shard * EPISODES_PER_SHARD + j, j + 1
+        obs, _ = env.reset(seed=episode_seed)
+        if hasattr(policy, "reset"):
+            policy.reset(episode_seed)
+        record(np.full((2, 5), np.nan, np.float32), sequence, 0)
+        step, done = 0, False
+        while not done and len(rows["depth"]) < count:
+            action = policy(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            if info.get("sim_unstable"):
+                break
+            step += 1
+            record(_encode_action(unwrapped, action), sequence, step)
+            done = terminated or truncated
+    return {k: np.stack(v) if k in ("depth", "vertices", "action") else np.asarray(v) for k, v in rows.items()}
+
+
+# ---------------------------------------------------------------------- worker processes
+_worker: dict[str, Any] = {}
+
+
+def _make(env_id: str, env_kwargs: dict[str, Any], policy: str, seed: int) -> tuple[Any, Any]:
+    import gymnasium as gym
+
+    import cloth_env  # noqa: F401  (registers the environments)
+    from cloth_env.envs.policies import make_policy
+
+    env = gym.make(env_id, **env_kwargs)
+    return env, make_policy(policy, env, seed)
+
+
+def _describe(env_id: str, env_kwargs: dict[str, Any]) -> tuple[dict[str, Any], Any]:
+    """The observation camera's description (for the manifest) and the cloth config of an environment."""
+    import gymnasium as gym
+
+    import cloth_env  # noqa: F401
+    from cloth_env.sim.camera import camera_model
+
+    env = gym.make(env_id, **{**env_kwargs, "obs_mode": "mesh_true"}).unwrapped
+    camera, cloth = camera_model(env.scene.camera).to_dict(), env.scene.cloth
+    env.close()
+    return camera, cloth
+
+
+def _init_worker(env_id: str, env_kwargs: dict[str, Any], policy: str, seed: int, progress: Any) -> None:
+    env, pol = _make(env_id, env_kwargs, policy, seed)
+    _worker.update(env=env, policy=pol, progress=progress)
+
+
+def _run_shard(job: tuple[Path, int, int, int]) -> int:
+    out, seed, shard, count = job
+    arrays = collect_shard(_worker["env"], _worker["policy"], seed, shard, count, _worker["progress"])
+    storage.write_shard(out / storage.shard_name(shard), arrays)
+    return shard
+
+
+def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_id: str = "ClothLift-v0",
+                    env_kwargs: dict[str, Any] | None = None, seed: int = 0, shard_size: int = 50,
+                    workers: int = 1, show_progress: bool = True) -> dict[str, Any]:
+    """Collect (or finish collecting) ``samples`` samples of ``policy`` in ``env_id`` into ``out``.
+
+    Args:
+        out: dataset directory (created; the same call after an interruption completes it).
+        samples: number of samples (observations) to write.
+        policy: ``random``, ``centre_estimated``, ``centre_true`` or an SB3 model path (`cloth_env.envs.policies`).
+        env_id: a registered environment id.
+        env_kwargs: keyword arguments of ``gymnasium.make`` (JSON-able); ``obs_mode`` defaults to
+            `default_obs_mode`.
+        seed: collection seed (episode seeds and splits derive from it).
+        shard_size: samples per shard file.
+        workers: parallel environment processes (the data does not depend on it).
+
+    Returns:
+        The manifest.
+    """
+    if samples < 1 or workers < 1 or shard_size < 1:
+        raise ValueError("samples, workers and shard_size must be at least 1")
+    env_kwargs = json.loads(json.dumps(dict(env_kwargs or {}), default=_jsonable))
+    env_kwargs.setdefault("obs_mode", default_obs_mode(policy))
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    request = {"seed": seed, "env": env_id, "env_kwargs": env_kwargs, "policy": str(policy), "shard_size": shard_size}
+    storage.check_or_write_request(out, request)
+    counts, pending = storage.pending_shards(out, samples, shard_size)
+    todo = [(out, seed, k, count) for k, count in pending]
+    bar = tqdm(total=samples, initial=samples - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
+               desc="collect")
+    if todo and workers == 1:
+        env, pol = _make(env_id, env_kwargs, policy, seed)
+
+        class _Bar:
+            put = staticmethod(bar.update)
+        _worker.update(env=env, policy=pol, progress=_Bar())
+        try:
+            for job in todo:
+                _run_shard(job)
+        finally:
+            _worker.clear()
+            env.close()
+    else:
+        run_shards(todo, _run_shard, workers, _init_worker, (env_id, env_kwargs, policy, seed), bar)
+    bar.close()
+    camera, cloth = _describe(env_id, env_kwargs)
+    generator = {"env": env_id, "env_kwargs": env_kwargs, "policy": str(policy),
+                 "action_encoding": "pick_lift: [pick_x, pick_y, height_cap, 0, 0]; picker: [x, y, z, nan, nan] "
+                                    "of the picker after the step; start state: nan"}
+    manifest = storage.build_manifest(out, [storage.shard_name(k) for k in range(len(counts))], seed,
+                                      SPLIT_FRACTIONS, grid_n=cloth.grid_n, cloth_side=cloth.side,
+                                      cloth_radius=cloth.radius, camera=camera, generator=generator,
+                                      source="clothlift collect")
+    storage.write_manifest(out, manifest)
+    return manifest
+
+
+# ---------------------------------------------------------------------- command line
+def _collect(args: argparse.Namespace) -> int:
+    env_kwargs = json.loads(args.env_kwargs) if args.env_kwargs else {}
+    if args.obs_mode:
+        env_kwargs["obs_mode"] = args.obs_mode
+    manifest = collect_dataset(args.out, args.samples, args.policy, args.env, env_kwargs, seed=args.seed,
+                               shard_size=args.shard_size, workers=args.workers, show_progress=not args.no_progress)
+    splits = {k: len(v) for k, v in manifest["splits"].items()}
+    print(f"{args.out}: {manifest['num_samples']} samples in {len(manifest['shards'])} shards, splits {splits}")
+    return 0
+
+
+def add_collect_subcommand(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``collect`` to a ``clothlift`` subparsers object; returns its parser."""
+    p = subparsers.add_parser("collect", help="run a policy in a gymnasium cloth env and write the states it visits "
+                                              "as a dataset (the format of `clothlift generate`)")
+    p.add_argument("--env", default="ClothLift-v0", help="registered environment id (default ClothLift-v0)")
+    p.add_argument("--policy", required=True,
+                   help="random | centre_estimated | centre_true | PATH of a stable-baselines3 model .zip")
+    p.add_argument("--out", required=True, help="dataset directory (created; rerun the same command to resume)")
+    p.add_argument("--samples", type=int, required=True, help="number of states to write")
+    p.add_argument("--seed", type=int, default=0, help="collection seed")
+    p.add_argument("--obs-mode", choices=("mesh_estimated", "mesh_true", "depth"), default=None,
+                   help="observation mode (default: mesh_true for random/centre_true, else mesh_estimated)")
+    p.add_argument("--env-kwargs", default=None,
+                   help='JSON keyword arguments of gymnasium.make, e.g. \'{"height_cap": 0.4}\'')
+    p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
+    p.add_argument("--workers", type=int, default=1, help="parallel environment processes (data does not depend on it)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_collect)
+    return p

@@ -1,0 +1,225 @@
+"""The random pick-lift-drag-release generator (thesis sec. 3.4) and sharded dataset generation.
+
+A *sequence* starts from the flat cloth and applies 1 to 4 random actions; the settled state after each
+action is one sample. Shard ``k`` holds the samples of sequences ``k * SEQUENCES_PER_SHARD + j`` (j = 0, 1,
+...), each seeded from ``(seed, k, j)`` only, so the data does not depend on the worker count and an
+interrupted run resumes by generating just the shards whose files are missing.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from cloth_env.data.shard_pool import run_shards
+from cloth_env.sim.camera import DepthCamera, camera_model
+from cloth_env.sim.config import SceneConfig
+from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
+from estimator.dataset import storage
+from estimator.geometry.camera import CameraModel
+
+SEQUENCES_PER_SHARD = 1000
+"""Sequence-id stride between shards (a shard never holds more sequences than this)."""
+
+
+@dataclass(frozen=True)
+class GeneratorConfig:
+    """Every parameter of the random pick-lift-drag-release generator (lengths m, speeds m/s)."""
+
+    scene: SceneConfig = field(default_factory=SceneConfig)
+    """The cloth, physics and camera."""
+    min_actions: int = 1
+    """Fewest actions in a sequence."""
+    max_actions: int = 4
+    """Most actions in a sequence (uniform in [min_actions, max_actions])."""
+    two_handed_share: float = 0.2
+    """Share of actions done with two grippers at two random pick points."""
+    lift_min: float = 0.05
+    """Lowest lift height above the cloth's current top vertex."""
+    lift_max: float = 0.30
+    """Highest lift height above the cloth's current top vertex."""
+    drag_max: float = 0.25
+    """Largest horizontal drag length (direction uniform)."""
+    workspace: float = 0.2
+    """Drag targets are clipped to |x|, |y| <= workspace, so the cloth stays near the table centre."""
+    redraws: int = 10
+    """An action whose settled cloth has a vertex outside the camera image, or an edge longer than
+    ``max_settled_stretch``, is undone and drawn again, up to this many times (then the sequence ends),
+    so every sample shows the whole cloth."""
+    max_settled_stretch: float | None = 1.10
+    """Longest edge over its rest length that a settled sample may have; None: no limit. About 1 in 300
+    settled states has a fold pinched between layers with one edge over 1.10x (worst 1.13x in 300)."""
+    speed: float = 0.5
+    """Gripper speed while lifting and dragging."""
+    settle_max_time: float = 2.0
+    """Cap on settling after a release (simulated s)."""
+    settle_speed_tol: float = 0.02
+    """Settled when no vertex moved faster than this on average over 0.1 s."""
+    settle_noslip_speed: float | None = 0.3
+    """Noslip stays off after a release until no vertex moves faster than this (m/s, over 0.1 s); see
+    `ClothSim.settle`. None: noslip from the release, as data made before this option (`data/c1600`)."""
+    shard_size: int = 50
+    """Samples per shard file."""
+    split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
+    """(train, val, test) shares of sequences."""
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.min_actions <= self.max_actions:
+            raise ValueError("need 1 <= min_actions <= max_actions")
+        if not 0.0 <= self.two_handed_share <= 1.0:
+            raise ValueError("two_handed_share must be in [0, 1]")
+        if not 0 < self.lift_min <= self.lift_max or self.drag_max < 0:
+            raise ValueError("need 0 < lift_min <= lift_max and drag_max >= 0")
+        if self.settle_noslip_speed is not None and self.settle_noslip_speed < self.settle_speed_tol:
+            raise ValueError("settle_noslip_speed must be None or at least settle_speed_tol")
+        if self.shard_size < 1 or abs(sum(self.split_fractions) - 1.0) > 1e-6:
+            raise ValueError("shard_size must be >= 1 and split_fractions must sum to 1")
+
+
+def random_action(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generator) -> np.ndarray:
+    """Draw one action for the cloth's current state: ``(2, 5)`` float32, rows are hands
+    ``[pick_x, pick_y, lift_height, drag_dx, drag_dy]`` (NaN for an unused hand)."""
+    v = sim.vertices()
+    hands = 2 if rng.random() < config.two_handed_share else 1
+    action = np.full((2, 5), np.nan, dtype=np.float32)
+    height = float(v[:, 2].max() + rng.uniform(config.lift_min, config.lift_max))
+    angle, length = rng.uniform(0, 2 * np.pi), rng.uniform(0, config.drag_max)
+    drag = (length * np.cos(angle), length * np.sin(angle))  # both hands move together: the cloth between
+    for hand, vertex in enumerate(rng.choice(len(v), size=hands, replace=False)):  # them is never torn
+        action[hand] = [v[vertex, 0], v[vertex, 1], height, *drag]
+    return action
+
+
+def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> float:
+    """Grasp, lift, drag, release and settle; return the settling time (simulated s).
+
+    With two hands, both rise by the same height, so that the higher one reaches ``lift_height`` and
+    they move as one rigid pair throughout: each hand holds its pinch of cloth at a fixed orientation, so
+    bringing two hands at different heights level would pull the cloth between two nearby pinches long
+    (to 1.20x rest in one action of a 32-sample probe run).
+    """
+    hands = [h for h in range(2) if np.isfinite(action[h, 0])]
+    grasp_points = {h: sim.vertices()[sim.grasp(h, action[h, :2])] for h in hands}
+    rise = max(action[h, 2] for h in hands) - max(grasp_points[h][2] for h in hands)
+    sim.move({h: (*grasp_points[h][:2], grasp_points[h][2] + rise) for h in hands}, config.speed)
+    # Shorten the shared drag so that every hand's target stays inside the workspace.
+    drag, ws = action[hands[0], 3:5].astype(np.float64), config.workspace
+    for h in hands:
+        start = grasp_points[h][:2]
+        for axis in range(2):
+            end = start[axis] + drag[axis]
+            if abs(end) > ws:
+                drag[axis] = np.clip(end, -ws, ws) - start[axis] if abs(start[axis]) <= ws else 0.0
+    sim.move({h: (*(grasp_points[h][:2] + drag), grasp_points[h][2] + rise) for h in hands}, config.speed)
+    sim.release()
+    return sim.settle(config.settle_max_time, config.settle_speed_tol, noslip_speed=config.settle_noslip_speed)
+
+
+def apply_action_in_view(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generator,
+                         camera: CameraModel) -> np.ndarray | None:
+    """Draw and apply random actions until the settled cloth lies wholly inside the image of ``camera``
+    (a `CameraModel`) with no edge over ``config.max_settled_stretch``, undoing each one
+    that fails; return the kept action, or None after ``1 + config.redraws`` failures (the cloth is then
+    back in its state before the call)."""
+    before = sim.snapshot()
+    limit = np.inf if config.max_settled_stretch is None else config.max_settled_stretch
+    for _ in range(1 + config.redraws):
+        action = random_action(sim, config, rng)
+        apply_action(sim, action, config)
+        if camera.in_view(sim.vertices()) and sim.edge_stretch().max() <= limit:
+            return action
+        sim.restore(before)
+    return None
+
+
+def generate_shard(sim: ClothSim, camera: DepthCamera, config: GeneratorConfig, seed: int, shard: int,
+                   count: int, progress: Any = None) -> tuple[dict[str, np.ndarray], int]:
+    """Simulate the ``count`` samples of one shard.
+
+    Returns:
+        The shard arrays (see `estimator.dataset.storage`) and the number of sequences cut short because the
+        simulation became unstable or no action kept the cloth in view (their earlier samples are kept).
+    """
+    rows: dict[str, list] = {k: [] for k in storage.SHARD_KEYS}
+    view = camera.pinhole
+    dropped, j = 0, 0
+    while len(rows["depth"]) < count:
+        if j >= SEQUENCES_PER_SHARD:
+            raise RuntimeError(f"shard {shard} needs more than {SEQUENCES_PER_SHARD} sequences; lower shard_size")
+        rng = np.random.default_rng([seed, shard, j])
+        sequence = shard * SEQUENCES_PER_SHARD + j
+        j += 1
+        sim.reset()
+        for step in range(int(rng.integers(config.min_actions, config.max_actions + 1))):
+            if len(rows["depth"]) >= count:
+                break
+            try:
+                action = apply_action_in_view(sim, config, rng, view)
+            except SimulationUnstableError:
+                action = None
+            if action is None:
+                dropped += 1
+                break
+            for key, value in (("depth", camera.render(sim.data)), ("vertices", sim.vertices()),
+                               ("action", action), ("sequence", sequence), ("step", step)):
+                rows[key].append(value)
+            if progress is not None:
+                progress.put(1)
+    return {k: np.stack(v) if k in ("depth", "vertices", "action") else np.asarray(v) for k, v in rows.items()}, dropped
+
+
+# ---------------------------------------------------------------------- multi-process driver
+_worker: dict[str, Any] = {}
+
+
+def _init_worker(config: GeneratorConfig, progress: Any) -> None:
+    sim = ClothSim(config.scene)
+    _worker.update(sim=sim, camera=DepthCamera(sim.model, config.scene.camera), config=config, progress=progress)
+
+
+def _run_shard(job: tuple[Path, int, int, int]) -> tuple[int, int]:
+    out, seed, shard, count = job
+    arrays, dropped = generate_shard(_worker["sim"], _worker["camera"], _worker["config"], seed, shard, count,
+                                     _worker["progress"])
+    storage.write_shard(out / storage.shard_name(shard), arrays)
+    return shard, dropped
+
+
+def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | None = None, seed: int = 0,
+                     workers: int = 1, show_progress: bool = True) -> dict[str, Any]:
+    """Generate (or finish generating) a dataset of ``samples`` samples in ``out``.
+
+    Shards already on disk are verified and kept, so the same call after an interruption completes the
+    dataset without lost or duplicated samples; a call with a larger ``samples`` grows it. Returns the
+    manifest.
+    """
+    config = config or GeneratorConfig()
+    if samples < 1 or workers < 1:
+        raise ValueError("samples and workers must be at least 1")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    config_dict = asdict(config)
+    storage.check_or_write_request(out, {"seed": seed, "generator": config_dict})
+    counts, pending = storage.pending_shards(out, samples, config.shard_size)
+    todo = [(out, seed, k, count) for k, count in pending]
+    started = time.time()
+    bar = tqdm(total=samples, initial=samples - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
+               desc="generate", smoothing=0.1)
+    results = run_shards(todo, _run_shard, workers, _init_worker, (config,), bar)
+    dropped = sum(lost for _, lost in results)
+    bar.close()
+    manifest = storage.build_manifest(
+        out, [storage.shard_name(k) for k in range(len(counts))], seed, config.split_fractions,
+        grid_n=config.scene.cloth.grid_n, cloth_side=config.scene.cloth.side,
+        cloth_radius=config.scene.cloth.radius, camera=camera_model(config.scene.camera).to_dict(), generator=config_dict,
+        source="clothlift generate")
+    storage.write_manifest(out, manifest)
+    if todo and show_progress:
+        tqdm.write(f"generated {sum(j[3] for j in todo)} samples in {time.time() - started:.0f} s "
+                   f"({dropped} sequences cut short by an unstable simulation)")
+    return manifest

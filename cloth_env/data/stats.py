@@ -1,0 +1,74 @@
+"""`clothlift stats`: how wrinkled a dataset is, and whether overlapping layers interpenetrate."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from estimator.dataset.storage import ClothDataset
+from estimator.geometry.grid import TemplateGraph
+
+
+def layer_separation(vertices: np.ndarray, grid_n: int, spacing: float) -> np.ndarray:
+    """Distances ``(P,)`` (m) between vertex pairs of *different layers* that overlap in (x, y).
+
+    A pair overlaps when the two vertices are closer than half an edge horizontally while being more than
+    two grid steps apart on the cloth (so they are not neighbours on one smooth layer). For stacked
+    horizontal layers the distance is their vertical gap; for steep layers side by side it is their
+    sideways gap. Separated layers are about two flex radii apart; much less means interpenetration.
+
+    Args:
+        vertices: ``(V, 3)`` metres, row-major grid order.
+    """
+    rows, cols = np.divmod(np.arange(grid_n * grid_n), grid_n)
+    diff = vertices[:, None, :2] - vertices[None, :, :2]
+    close = np.einsum("ijk,ijk->ij", diff, diff) < (0.5 * spacing) ** 2
+    apart = np.maximum(np.abs(rows[:, None] - rows[None, :]), np.abs(cols[:, None] - cols[None, :])) > 2
+    i, j = np.nonzero(np.triu(close & apart, 1))
+    return np.linalg.norm(vertices[i] - vertices[j], axis=1)
+
+
+def dataset_stats(data: ClothDataset, lifted_threshold: float = 0.01) -> dict[str, Any]:
+    """Wrinkle and interpenetration figures over every sample of ``data``.
+
+    Returns:
+        ``share_wrinkled``: share of samples with a vertex higher than ``lifted_threshold`` (m) above the
+        table; ``overlap_pairs``: overlapping vertex pairs of different layers (see `layer_separation`);
+        ``share_pairs_closer_than_radius``: of those, the share closer than one flex radius
+        (interpenetration: separated layers are about two radii apart); ``min_vertex_z_m`` (the lowest
+        vertex centre), ``min_vertex_z_sample`` (its sample index, for ``clothlift show``) and
+        ``samples_below_radius`` (samples with a vertex centre more than one flex radius below the
+        table top); height percentiles; ``share_in_view``: share of samples whose vertices all project
+        inside the image; ``max_edge_stretch_percentiles_50_90_100``: of each sample's longest mesh edge
+        over its rest length, and ``max_edge_stretch_sample``, the sample with the longest.
+    """
+    n, radius = data.grid_n, float(data.manifest["cloth_radius"])
+    spacing = float(data.manifest["cloth_side"]) / (n - 1)
+    template = TemplateGraph(n, float(data.manifest["cloth_side"]))
+    camera = data.camera
+    heights, lowest, gaps, stretch, visible = [], [], [], [], []
+    for i in range(len(data)):
+        v = data[i].vertices
+        stretch.append(float(template.edge_stretch(v).max()))
+        visible.append(camera is None or camera.in_view(v))
+        heights.append(float(v[:, 2].max()))
+        lowest.append(float(v[:, 2].min()))
+        gaps.append(layer_separation(v, n, spacing))
+    gaps_all = np.concatenate(gaps) if gaps else np.zeros(0)
+    heights_arr = np.asarray(heights)
+    return {
+        "samples": len(data),
+        "share_wrinkled": float(np.mean(heights_arr > lifted_threshold + radius)),
+        "max_height_m_percentiles_10_50_90": np.percentile(heights_arr, [10, 50, 90]).round(4).tolist(),
+        "min_vertex_z_m": min(lowest, default=np.inf),
+        "min_vertex_z_sample": int(np.argmin(lowest)) if lowest else None,
+        "samples_below_radius": int(np.sum(np.asarray(lowest) < -radius)),
+        "overlap_pairs": int(len(gaps_all)),
+        "share_samples_with_overlap": float(np.mean([len(g) > 0 for g in gaps])),
+        "share_pairs_closer_than_radius": float(np.mean(gaps_all < radius)) if len(gaps_all) else 0.0,
+        "median_layer_gap_m": float(np.median(gaps_all)) if len(gaps_all) else None,
+        "share_in_view": float(np.mean(visible)),
+        "max_edge_stretch_percentiles_50_90_100": np.percentile(stretch, [50, 90, 100]).round(4).tolist(),
+        "max_edge_stretch_sample": int(np.argmax(stretch)) if stretch else None,
+    }

@@ -1,0 +1,146 @@
+"""Configuration dataclasses for the cloth scene, the simulator and the depth camera.
+
+All lengths are metres, times seconds, masses kilograms. The world frame has the table top at z = 0,
+z up, and the flat cloth centred at the origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True)
+class ClothConfig:
+    """The cloth, the table, the grippers and the physics options.
+
+    Material choice (the thesis' Blender cloth has no one-to-one MuJoCo mapping): the cloth is a
+    `flexcomp` grid whose edges are *equality constraints* (near-inextensible, like woven cotton: the
+    thesis' tension/compression stiffness 10 is high for Blender), made stiff with ``edge_solref`` so
+    that a cloth hanging from one vertex stretches < 10 %. Bending is soft: it comes only from the
+    contact thickness (``radius``) and edge constraints, which gives the sharp wrinkles and folds of a
+    thin garment. Self-collision is on (``selfcollide="auto"``) so folded layers stack. Air and
+    internal damping come from ``vertex_damping`` on every vertex joint.
+    """
+
+    grid_n: int = 21
+    """Vertices per side of the square grid (the thesis uses 51)."""
+    side: float = 0.5
+    """Side length of the square cloth (m)."""
+    mass: float = 0.1
+    """Total cloth mass (kg), split evenly over the vertices."""
+    radius: float | None = None
+    """Flex collision radius (m): half the thickness of a cloth layer for contacts and rendering.
+    None: 0.004 m, capped at 20 % of the edge length (0.002 m at 51x51), so that non-adjacent
+    elements of a flat cloth are not in contact."""
+    friction: float = 0.8
+    """Sliding friction coefficient, cloth-table and cloth-cloth."""
+    edge_solref: tuple[float, float] = (0.01, 1.0)
+    """MuJoCo ``solref`` (time constant s, damping ratio) of the edge equality constraints: 2x the
+    time step, the stiffest MuJoCo allows; softer edges over-stretch under a one-point grasp."""
+    edge_solimp: tuple[float, float, float] = (0.99, 0.999, 0.001)
+    """MuJoCo ``solimp`` of the edge constraints (near-hard)."""
+    contact_solref: tuple[float, float] = (0.01, 1.0)
+    """MuJoCo ``solref`` of cloth contacts (table and self)."""
+    vertex_damping: float = 0.0015
+    """Damping (N s/m) of each vertex's slide joints (air drag): a falling spread cloth of the default
+    mass reaches about 1.5 m/s."""
+    selfcollide: str = "auto"
+    """Flex self-collision mode: ``auto`` (on) or ``none`` (off, for comparison only)."""
+    timestep: float = 0.005
+    """Physics time step (s). 6 ms lets a settled heap stretch edges by 11 %; 5 ms stays under 7 %."""
+    held_substeps: int = 2
+    """Physics substeps per ``timestep`` while a gripper holds the cloth, each with the timestep and the
+    edge and grasp ``solref`` time constants divided by this (MuJoCo allows a time constant down to two
+    timesteps, so a shorter step is what makes the edges stiffer). A fold that pulls free of the pile or
+    the table mid-lift jerks the hanging cloth: in 32 generated samples, 2.0 % of held 5 ms steps had an
+    edge over 1.10x rest (worst 1.20x) with 1 substep, none with 2 (worst 1.09x)."""
+    solver_iterations: int = 30
+    """Newton solver iterations cap per step (it converges in about 5)."""
+    noslip_iterations: int = 5
+    """MuJoCo noslip iterations while no gripper holds the cloth: without them soft friction lets a folded
+    cloth creep for seconds. Off while the cloth is held (see `ClothSim`), where their hard friction would
+    pull against the edge constraints and over-stretch the cloth, and while a released cloth still falls
+    or slides (`ClothSim.settle`), for the same reason."""
+    table_half_size: float = 1.0
+    """Half side of the square table top (m), as rendered (the plane collides everywhere). Wide enough
+    that every pixel of the default camera, and of wider render views, sees the table."""
+    grasp_radius: float = 0.03
+    """Horizontal radius (m) around a pick point in which the top-most vertex is grasped."""
+    max_speed: float = 10.0
+    """A vertex faster than this (m/s) marks the simulation as numerically unstable."""
+
+    def __post_init__(self) -> None:
+        if self.grid_n < 3:
+            raise ValueError(f"grid_n must be at least 3, got {self.grid_n}")
+        if self.radius is None:
+            object.__setattr__(self, "radius", min(0.004, 0.2 * self.spacing))
+        if self.side <= 0 or self.mass <= 0 or self.radius <= 0 or self.timestep <= 0:
+            raise ValueError("side, mass, radius and timestep must be positive")
+        if self.held_substeps < 1:
+            raise ValueError(f"held_substeps must be at least 1, got {self.held_substeps}")
+        if self.selfcollide not in ("auto", "none", "bvh", "sap", "narrow"):
+            raise ValueError(f"selfcollide must be auto|none|bvh|sap|narrow, got {self.selfcollide!r}")
+
+    @property
+    def spacing(self) -> float:
+        """Rest length of a grid edge (m)."""
+        return self.side / (self.grid_n - 1)
+
+    @property
+    def num_vertices(self) -> int:
+        return self.grid_n * self.grid_n
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """A pinhole depth camera looking straight down at the table.
+
+    The camera sits at ``(0, 0, height)`` and looks along -z; image rows run along world -y... see
+    `cloth_env.sim.camera.DepthCamera` for the exact pixel-to-world convention.
+    """
+
+    width: int = 128
+    """Image width (pixels)."""
+    height: int = 128
+    """Image height (pixels)."""
+    fovy_deg: float = 45.0
+    """Vertical field of view (degrees); pixels are square."""
+    position: tuple[float, float, float] = (0.0, 0.0, 1.4)
+    """Camera position in the world frame (m). At 1.4 m a 45 degree view covers the table top (1.16 m
+    across) and 55 pixels span the flat cloth at 128x128; from 1.0 m, 20 % of generated heaps (tall piles
+    near the workspace edge, seen in perspective) had a vertex outside the image."""
+    znear: float = 0.2
+    """Near clipping distance (m)."""
+    zfar: float = 3.0
+    """Far clipping distance (m): the depth of pixels that see nothing."""
+
+    def __post_init__(self) -> None:
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"image must be at least 8x8 pixels, got {self.width}x{self.height}")
+        if not 1.0 < self.fovy_deg < 170.0:
+            raise ValueError(f"fovy_deg must be in (1, 170), got {self.fovy_deg}")
+        if not 0 < self.znear < self.zfar:
+            raise ValueError("need 0 < znear < zfar")
+
+
+@dataclass(frozen=True)
+class SceneConfig:
+    """Cloth plus camera: everything needed to build the MuJoCo model."""
+
+    cloth: ClothConfig = field(default_factory=ClothConfig)
+    camera: CameraConfig = field(default_factory=CameraConfig)
+
+
+PRESETS = ("default", "thesis")
+
+
+def scene_preset(name: str = "default") -> SceneConfig:
+    """``default``: 21x21 cloth, 5 ms step, 128x128 depth. ``thesis``: 51x51 cloth (2601 vertices) with
+    a 2.5 ms step and edge ``solref`` 5 ms (finer edges need a finer step to stay within 10 %
+    stretch), 1080x1080 depth."""
+    if name == "default":
+        return SceneConfig()
+    if name == "thesis":
+        return SceneConfig(cloth=ClothConfig(grid_n=51, timestep=0.0025, edge_solref=(0.005, 1.0)),
+                           camera=CameraConfig(width=1080, height=1080))
+    raise ValueError(f"unknown preset {name!r}; valid presets are {PRESETS}")

@@ -1,0 +1,56 @@
+"""Build the MuJoCo model of the cloth scene from `SceneConfig` and the MJCF template in ``assets/``."""
+
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+from string import Template
+
+from cloth_env.sim.config import SceneConfig
+from cloth_env.sim.gl_backend import ensure_gl_backend
+
+ensure_gl_backend()
+import mujoco  # noqa: E402  (the GL backend must be chosen before MuJoCo is imported)
+
+SCENE_TEMPLATE = Path(str(files("clothlift.assets") / "cloth_scene.xml"))
+"""The MJCF template (the repository's ``assets/``, installed as ``clothlift.assets``)."""
+NUM_GRIPPERS = 2
+GRASP_SLOTS = 9
+"""Vertices one gripper can hold: the grasped vertex and its 8 grid neighbours."""
+PARK_Z = 2.0
+"""Height (m) of an idle gripper: above the camera, so it never appears in the depth image."""
+
+
+def grasp_equality_name(gripper: int, slot: int) -> str:
+    return f"grasp{gripper}_{slot}"
+
+
+def _fmt(values: tuple[float, ...]) -> str:
+    return " ".join(f"{v:g}" for v in values)
+
+
+def build_scene_xml(config: SceneConfig) -> str:
+    """Return the MJCF text of the scene described by ``config``."""
+    cloth, cam = config.cloth, config.camera
+    equalities = "\n".join(
+        f'    <connect name="{grasp_equality_name(g, s)}" body1="gripper{g}" body2="cloth_0" anchor="0 0 0" '
+        f'active="false" solref="{_fmt(cloth.edge_solref)}" solimp="{_fmt(cloth.edge_solimp)}"/>'
+        for g in range(NUM_GRIPPERS) for s in range(GRASP_SLOTS))
+    # Contacts between stacked layers scale with V; 51x51 needs a larger arena than MuJoCo's default.
+    memory_mb = max(64, cloth.num_vertices // 8)
+    fields = dict(
+        timestep=f"{cloth.timestep:g}", iterations=cloth.solver_iterations, noslip=cloth.noslip_iterations, memory=f"{memory_mb}M",
+        znear_rel=f"{cam.znear:g}", zfar_rel=f"{cam.zfar:g}",  # relative to statistic extent = 1 m
+        offwidth=max(cam.width, 640), offheight=max(cam.height, 480), fovy=f"{cam.fovy_deg:g}",
+        table_half=f"{cloth.table_half_size:g}", friction=f"{cloth.friction:g}", cam_pos=_fmt(cam.position),
+        park_z=f"{PARK_Z:g}", n=cloth.grid_n, spacing=f"{cloth.spacing:.9g}", radius=f"{cloth.radius:g}",
+        mass=f"{cloth.mass:g}", edge_solref=_fmt(cloth.edge_solref), edge_solimp=_fmt(cloth.edge_solimp),
+        selfcollide=cloth.selfcollide, contact_solref=_fmt(cloth.contact_solref), grasp_equalities=equalities)
+    return Template(SCENE_TEMPLATE.read_text()).substitute(fields)
+
+
+def build_model(config: SceneConfig) -> mujoco.MjModel:
+    """Compile the scene; the flex vertex joints get ``config.cloth.vertex_damping``."""
+    model = mujoco.MjModel.from_xml_string(build_scene_xml(config))
+    model.dof_damping[:] = config.cloth.vertex_damping
+    return model

@@ -1,0 +1,161 @@
+"""Evaluation: ``l1``, ``mve_cm``, ``mve_sym_cm`` and ``p2s_cm`` on a split, clean and under occlusion.
+
+Occlusion erases 10, 25 and 40% of each image's cloth area (`estimator.dataset.occlusion`) with one rectangle or
+one non-rectangular blob, filled like training cutout (the model's depth mean). Masks are repeatable: the
+same ``seed`` occludes the same pixels for every checkpoint, so models are compared on identical inputs.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from estimator.dataset.occlusion import SHAPES, occlude
+from estimator.dataset.storage import camera_of, open_dataset
+from estimator.evaluation.metrics import per_vertex_error_sym, summary
+from estimator.geometry.camera import visible_vertices
+from estimator.inference.refine import RefineConfig, refine_to_depth
+from estimator.inference.state_estimator import ClothStateEstimator, predict_batched
+
+LEVELS = (0.0, 0.10, 0.25, 0.40)
+
+
+def cloth_threshold(z0: float) -> float:
+    """Depth margin (metres) above the table that counts as cloth: half the template height, 0.5 to 3 mm."""
+    return float(np.clip(0.5 * z0, 5e-4, 3e-3))
+
+
+def load_split(data_dir: str | os.PathLike, split: str, max_samples: int | None = None
+               ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """Depth ``(N, H, W)``, vertices ``(N, V, 3)`` (float32 metres) and the manifest of a split (``"all"``:
+    every sample, e.g. of a dataset that no model was trained on)."""
+    dataset = open_dataset(data_dir, None if split == "all" else split)
+    if max_samples is not None:
+        dataset = dataset.subset(slice(0, max_samples))
+    depth, vertices = dataset.arrays()
+    return depth, vertices, dataset.manifest
+
+
+def open_for_data(checkpoint: str | os.PathLike, manifest: dict[str, Any], depth: np.ndarray,
+                  data_dir: str | os.PathLike) -> ClothStateEstimator:
+    """Load a checkpoint and check it against a dataset (template size, cloth size, image size)."""
+    est = ClothStateEstimator.from_checkpoint(checkpoint)
+    est.check_fits(grid_n=int(manifest["grid_n"]), image_size=tuple(depth.shape[1:]),
+                   cloth_side=manifest.get("cloth_side"), camera=camera_of(manifest), target=f"dataset {data_dir}")
+    return est
+
+
+def visibility_errors(pred: np.ndarray, vertices: np.ndarray, depth: np.ndarray, manifest: dict[str, Any]
+                      ) -> dict[str, float] | None:
+    """``mve_sym`` split into the vertices the camera sees and those hidden under other layers.
+
+    Args:
+        pred, vertices: ``(N, V, 3)`` predicted and true positions (m).
+        depth: ``(N, H, W)`` the depth images (m) the truth was rendered to.
+        manifest: the dataset manifest (its ``camera`` and ``cloth_radius``).
+
+    Returns:
+        ``{"visible_fraction", "mve_sym_visible_cm", "mve_sym_hidden_cm"}``, or None when the manifest has
+        no camera or cloth radius.
+    """
+    camera, radius = camera_of(manifest), manifest.get("cloth_radius")
+    if camera is None or radius is None:
+        return None
+    visible = visible_vertices(vertices, depth, camera, tolerance=2 * float(radius))
+    error = per_vertex_error_sym(pred, vertices) * 100
+    return {"visible_fraction": float(visible.mean()),
+            "mve_sym_visible_cm": float(error[visible].mean()) if visible.any() else float("nan"),
+            "mve_sym_hidden_cm": float(error[~visible].mean()) if (~visible).any() else float("nan")}
+
+
+def occluded_inputs(depth: np.ndarray, fraction: float, shape: str, fill: float, z0: float, seed: int = 0,
+                    far: float | None = None) -> tuple[np.ndarray, float]:
+    """The split's depth with ``fraction`` of each cloth erased, and the mean achieved fraction."""
+    if fraction == 0:
+        return depth, 0.0
+    occluded, achieved = occlude(depth, fraction, shape, fill, seed=seed, threshold=cloth_threshold(z0), far=far)
+    return occluded, float(achieved.mean())
+
+
+def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: str = "test",
+             levels: tuple[float, ...] = LEVELS, shapes: tuple[str, ...] = SHAPES, seed: int = 0,
+             max_samples: int | None = None, batch_size: int = 64, device: str = "cpu",
+             refine: RefineConfig | None = None, surface: bool = True) -> dict[str, Any]:
+    """Metrics of a checkpoint on a dataset split.
+
+    Args:
+        checkpoint: ``<stem>.safetensors`` / ``.json`` / ``<stem>``.
+        data_dir: dataset directory; its template and image size must match the checkpoint.
+        split: ``"train"``, ``"val"``, ``"test"`` or ``"all"``. The truth is compared in the checkpoint's vertex
+            labelling (`ClothStateEstimator.labels`); ``mve_sym_cm`` does not depend on it.
+        levels: occluded fractions of the cloth's image area.
+        shapes: occluder shapes, ``"rect"`` and/or ``"blob"``.
+        seed: occlusion seed.
+        max_samples: evaluate only the first this many samples.
+        batch_size: inference batch size.
+        device: torch device.
+        refine: also score the unoccluded predictions after `estimator.inference.refine.refine_to_depth` (the result's
+            ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``).
+        surface: also compute ``p2s_cm`` (0.05 to 0.13 s a sample on the 2-core CPUs here); False leaves it out.
+
+    Returns:
+        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "labels": ..., "num_samples": N, ...,
+        "visibility": `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
+        "p2s_cm", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded
+        (`estimator.evaluation.metrics`).
+    """
+    t0 = time.perf_counter()
+    depth, vertices, manifest = load_split(data_dir, split, max_samples)
+    est = open_for_data(checkpoint, manifest, depth, data_dir).to(device)
+    vertices = est.in_labelling(vertices)
+    camera = camera_of(manifest)
+    far = None if camera is None else camera.zfar
+    pred = predict_batched(est.model, depth, batch_size, device)
+    clean = summary(pred, vertices, surface)
+    result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
+                              "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
+                              "visibility": visibility_errors(pred, vertices, depth, manifest), "occlusion": {}}
+    if refine is not None:
+        started = time.perf_counter()
+        refined = np.concatenate([refine_to_depth(pred[i:i + batch_size], depth[i:i + batch_size],
+                                                  camera, est.model.template, refine)
+                                  for i in range(0, len(depth), batch_size)])
+        seconds = (time.perf_counter() - started) / len(depth)
+        result["refined"] = {**summary(refined, vertices, surface), "visibility": visibility_errors(refined, vertices, depth,
+                                                                                           manifest),
+                             "seconds_per_sample": seconds}
+    for shape in shapes:
+        result["occlusion"][shape] = {}
+        for fraction in levels:
+            x, achieved = occluded_inputs(depth, fraction, shape, est.fill_value, est.config.cloth_z0, seed, far)
+            metrics = clean if fraction == 0 else summary(predict_batched(est.model, x, batch_size, device),
+                                                          vertices, surface)
+            result["occlusion"][shape][f"{round(fraction * 100)}"] = {**metrics, "occluded_fraction": achieved}
+    result["seconds"] = time.perf_counter() - t0
+    return result
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """A plain-text table of an `evaluate` result."""
+    lines = [f"{result['arch']} on {result['data']} [{result['split']}], {result['num_samples']} samples",
+             f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'p2s (cm)':>10}"
+             f"{'occluded':>10}"]
+    for shape, per_level in result["occlusion"].items():
+        for level, m in per_level.items():
+            p2s = f"{m['p2s_cm']:>10.2f}" if "p2s_cm" in m else f"{'-':>10}"
+            lines.append(f"{shape + ' ' + level + '%':<14}{m['l1']:>10.4f}{m['mve_cm']:>10.2f}"
+                         f"{m['mve_sym_cm']:>14.2f}{p2s}{m['occluded_fraction']:>10.2f}")
+    if result.get("visibility"):
+        v = result["visibility"]
+        lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "
+                     f"of vertices the camera sees, {v['mve_sym_hidden_cm']:.2f} cm on those under other layers")
+    if result.get("refined"):
+        r = result["refined"]
+        p2s = f", p2s {r['p2s_cm']:.2f} cm" if "p2s_cm" in r else ""
+        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, mve_sym {r['mve_sym_cm']:.2f} cm"
+                     f"{p2s} ({1000 * r['seconds_per_sample']:.0f} ms a sample)")
+    return "\n".join(lines)
+

@@ -1,0 +1,170 @@
+"""Mesh error metrics (DESIGN.md): ``l1`` (the thesis' eq. 3.9), ``mve_cm`` and ``mve_sym_cm``.
+
+All take predicted and true vertex positions ``(B, V, 3)`` (or one mesh ``(V, 3)``) in metres, as numpy
+arrays or torch tensors, in the row-major grid order of an ``n x n`` template (``V = n * n``).
+
+- ``l1``: mean over samples and vertices of the L1 norm of the xyz error, metres (eq. 3.9; also the loss).
+- ``mve_cm``: mean Euclidean vertex error, centimetres.
+- ``mve_sym_cm``: ``mve_cm`` minimised per sample over the 8 symmetries of the square grid (the labels of a
+  square cloth's vertices are ambiguous from a depth image; its geometry is not).
+- ``p2s_cm``: the symmetric point-to-surface distance, centimetres: the mean distance from each vertex of
+  one mesh to the nearest point on the other mesh's triangles, averaged over both directions. It ignores
+  labels altogether, so it scores the shape alone; ``mve_sym_cm - p2s_cm`` is roughly what wrong
+  correspondence (which part of the cloth is put where) costs. (A Chamfer distance between the two vertex
+  sets would not do at this resolution: the true surface sampled at its cell centres instead of its
+  vertices already scores 1.6 cm.)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+from estimator.geometry.grid import grid_faces, grid_symmetries
+
+ArrayLike = np.ndarray | torch.Tensor
+
+
+def _pair(pred: ArrayLike, true: ArrayLike) -> tuple[torch.Tensor, torch.Tensor]:
+    p, t = torch.as_tensor(pred), torch.as_tensor(true)
+    if p.ndim == 2 and t.ndim == 2:
+        p, t = p.unsqueeze(0), t.unsqueeze(0)
+    if p.shape != t.shape or p.ndim != 3 or p.shape[-1] != 3:
+        raise ValueError(f"pred and true must both have shape (B, V, 3) or (V, 3); got {tuple(p.shape)} and "
+                         f"{tuple(t.shape)}")
+    return p.to(torch.float64), t.to(p.device, torch.float64)
+
+
+def l1_loss(pred: torch.Tensor, true: torch.Tensor) -> torch.Tensor:
+    """Eq. 3.9 as a differentiable loss: ``mean_{b,v} sum_xyz |pred - true|`` in metres, a scalar tensor."""
+    return (pred - true).abs().sum(-1).mean()
+
+
+def per_sample_l1(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B,)`` mean over vertices of the L1 norm of the xyz error, metres."""
+    p, t = _pair(pred, true)
+    return (p - t).abs().sum(-1).mean(-1).cpu().numpy()
+
+
+def per_sample_mve(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B,)`` mean Euclidean vertex error, metres."""
+    p, t = _pair(pred, true)
+    return (p - t).norm(dim=-1).mean(-1).cpu().numpy()
+
+
+def _symmetry_errors(pred: ArrayLike, true: ArrayLike) -> tuple[torch.Tensor, torch.Tensor]:
+    """``(B, 8, V)`` Euclidean vertex errors of the prediction relabelled by each grid symmetry, metres, and
+    ``(B,)`` the symmetry with the least mean error."""
+    p, t = _pair(pred, true)
+    n = math.isqrt(p.shape[1])
+    if n * n != p.shape[1]:
+        raise ValueError(f"mve_sym needs a square grid; V={p.shape[1]} is not a square number")
+    perms = torch.from_numpy(grid_symmetries(n)).to(p.device)                     # (8, V)
+    errors = (p[:, perms] - t.unsqueeze(1)).norm(dim=-1)                          # (B, 8, V)
+    return errors, errors.mean(-1).argmin(dim=1)
+
+
+def best_symmetry(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B,)`` index into `estimator.geometry.grid.grid_symmetries` of the relabelling of each prediction with the
+    least mean vertex error (the labelling ``mve_sym`` scores)."""
+    return _symmetry_errors(pred, true)[1].cpu().numpy()
+
+
+def per_vertex_error_sym(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B, V)`` Euclidean error of each true vertex, metres, in the grid symmetry of the prediction that
+    has the least mean error for that sample (the labelling ``mve_sym`` scores)."""
+    errors, best = _symmetry_errors(pred, true)
+    return errors[torch.arange(len(best)), best].cpu().numpy()
+
+
+def per_sample_mve_sym(pred: ArrayLike, true: ArrayLike) -> np.ndarray:
+    """``(B,)`` mean Euclidean vertex error minimised over the 8 grid symmetries, metres."""
+    return per_vertex_error_sym(pred, true).mean(-1)
+
+
+def point_to_mesh_distance(points: torch.Tensor, vertices: torch.Tensor, faces: torch.Tensor) -> torch.Tensor:
+    """Distance from every point to the nearest point of a triangle mesh.
+
+    Every point-triangle pair is scored from dot products alone (matrix products over points and
+    triangles, no ``(B, P, F, 3)`` temporaries): inside the triangle's prism the distance to its plane,
+    else the distance to the nearest of its three edges.
+
+    Args:
+        points: ``(B, P, 3)``; vertices: ``(B, V, 3)``; faces: ``(F, 3)`` int64 indices into ``vertices``.
+
+    Returns:
+        ``(B, P)`` distances, in the unit of the inputs. Degenerate (collapsed) triangles count by their edges.
+    """
+    a, b, c = (vertices[:, faces[:, k]] for k in range(3))                     # (B, F, 3) each
+    ab, ac = b - a, c - a
+    normal = torch.linalg.cross(ab, ac)
+    unit = normal / normal.norm(dim=-1, keepdim=True).clamp_min(1e-18)
+
+    def along(direction: torch.Tensor) -> torch.Tensor:  # (q - a) . direction, (B, P, F)
+        return points @ direction.transpose(1, 2) - (a * direction).sum(-1).unsqueeze(1)
+
+    p_ab, p_ac, height = along(ab), along(ac), along(unit)
+    p_sq = ((points * points).sum(-1).unsqueeze(2) - 2 * points @ a.transpose(1, 2)
+            + (a * a).sum(-1).unsqueeze(1))                                      # |q - a|^2
+    aa, cc, ac_ab = ((ab * ab).sum(-1).unsqueeze(1), (ac * ac).sum(-1).unsqueeze(1),
+                     (ab * ac).sum(-1).unsqueeze(1))                              # (B, 1, F)
+    det = aa * cc - ac_ab ** 2
+    v = (cc * p_ab - ac_ab * p_ac) / det.clamp_min(1e-30)                       # barycentric coordinates
+    w = (aa * p_ac - ac_ab * p_ab) / det.clamp_min(1e-30)                       # of the foot on the plane
+    inside = (v >= 0) & (w >= 0) & (v + w <= 1) & (det > 1e-24)
+
+    def to_segment(dot: torch.Tensor, length_sq: torch.Tensor, start_sq: torch.Tensor) -> torch.Tensor:
+        s = (dot / length_sq.clamp_min(1e-30)).clamp(0, 1)
+        return start_sq - 2 * s * dot + s * s * length_sq
+
+    bc_dot = p_ac - p_ab - ac_ab + aa                                            # (q - b) . (c - b)
+    edges_sq = torch.minimum(torch.minimum(to_segment(p_ab, aa, p_sq), to_segment(p_ac, cc, p_sq)),
+                             to_segment(bc_dot, cc - 2 * ac_ab + aa, p_sq - 2 * p_ab + aa))
+    distance_sq = torch.where(inside, height * height, edges_sq)
+    return distance_sq.min(dim=-1).values.clamp_min(0).sqrt()
+
+
+def per_sample_p2s(pred: ArrayLike, true: ArrayLike, chunk: int = 1) -> np.ndarray:
+    """``(B,)`` symmetric point-to-surface distance, metres: the mean distance of the predicted vertices to
+    the true surface and of the true vertices to the predicted surface, averaged (grid triangles of
+    `estimator.geometry.grid.grid_faces`). Computed ``chunk`` samples at a time (memory about ``20 * chunk * V * F``
+    floats; one at a time keeps them in cache and was fastest: 0.13 s a 21x21 sample on one slow core)."""
+    p, t = _pair(pred, true)
+    n = math.isqrt(p.shape[1])
+    if n * n != p.shape[1]:
+        raise ValueError(f"p2s needs a square grid; V={p.shape[1]} is not a square number")
+    faces = torch.from_numpy(grid_faces(n)).to(p.device)
+    out = [(point_to_mesh_distance(ps, ts, faces).mean(-1) + point_to_mesh_distance(ts, ps, faces).mean(-1)) / 2
+           for ps, ts in zip(p.split(chunk), t.split(chunk), strict=True)]
+    return torch.cat(out).cpu().numpy()
+
+
+def l1(pred: ArrayLike, true: ArrayLike) -> float:
+    """Eq. 3.9 averaged over samples, metres."""
+    return float(per_sample_l1(pred, true).mean())
+
+
+def mve_cm(pred: ArrayLike, true: ArrayLike) -> float:
+    """Mean Euclidean vertex error, centimetres."""
+    return float(per_sample_mve(pred, true).mean() * 100)
+
+
+def mve_sym_cm(pred: ArrayLike, true: ArrayLike) -> float:
+    """Mean Euclidean vertex error minimised per sample over the 8 grid symmetries, centimetres."""
+    return float(per_sample_mve_sym(pred, true).mean() * 100)
+
+
+def p2s_cm(pred: ArrayLike, true: ArrayLike) -> float:
+    """Symmetric point-to-surface distance, centimetres, averaged over samples."""
+    return float(per_sample_p2s(pred, true).mean() * 100)
+
+
+def summary(pred: ArrayLike, true: ArrayLike, surface: bool = True) -> dict[str, float]:
+    """``{"l1": metres, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm}`` for a batch of meshes (without
+    ``p2s_cm`` when ``surface`` is False: training's per-epoch validation skips its cost)."""
+    metrics = {"l1": l1(pred, true), "mve_cm": mve_cm(pred, true), "mve_sym_cm": mve_sym_cm(pred, true)}
+    if surface:
+        metrics["p2s_cm"] = p2s_cm(pred, true)
+    return metrics

@@ -1,0 +1,200 @@
+"""`ClothStateEstimator`: a trained checkpoint as a depth image -> cloth mesh function."""
+
+from __future__ import annotations
+
+import os
+from importlib.resources import files
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from estimator.geometry.camera import CameraModel
+from estimator.geometry.grid import canonical_labels
+from estimator.inference.depth_input import check_depth, fill_missing
+from estimator.inference.refine import RefineConfig, refine_to_depth
+from estimator.network.checkpoint import (
+    CANONICAL,
+    check_fits,
+    checkpoint_paths,
+    label_convention,
+    load_checkpoint,
+)
+from estimator.network.config import ModelConfig
+from estimator.network.model import EstimatorModel
+
+DEFAULT_CHECKPOINT = Path(str(files("clothlift.assets") / "estimator_gat.safetensors"))
+"""The shipped GAT checkpoint (the repository's ``assets/``, installed as ``clothlift.assets``)."""
+
+
+def predict_batched(model: EstimatorModel, depth: np.ndarray, batch_size: int = 64, device: str = "cpu",
+                    all_steps: bool = False) -> np.ndarray:
+    """Model predictions for ``(N, H, W)`` depth: ``(N, V, 3)`` (or ``(L + 1, N, V, 3)``) float32 metres."""
+    model.eval()
+    outs = []
+    with torch.inference_mode():
+        for i in range(0, len(depth), batch_size):
+            x = torch.from_numpy(np.ascontiguousarray(depth[i:i + batch_size])).to(device)
+            outs.append(model(x, all_steps=True) if all_steps else model(x))
+    return torch.cat(outs, dim=1 if all_steps else 0).cpu().numpy()
+
+
+class ClothStateEstimator:
+    """Estimates the full 3D cloth mesh from one depth image.
+
+    Build it with `from_checkpoint` or `default`, move it with `.to(device)`, and call `predict`.
+
+    Args:
+        model: a trained `EstimatorModel` (put in eval mode).
+        info: the checkpoint's JSON document (training provenance), if any.
+
+    Example::
+
+        est = ClothStateEstimator.default()
+        vertices = est.predict(depth)          # (H, W) float32 metres -> (1, V, 3) float32 metres
+    """
+
+    def __init__(self, model: EstimatorModel, info: dict[str, Any] | None = None):
+        self.model = model.eval()
+        self.info = info or {}
+
+    @property
+    def labels(self) -> str:
+        """The vertex labelling of the predictions: ``"as_generated"`` (the simulator's order) or
+        ``"canonical"`` (relabelled by the grid symmetry closest to the flat template; the centre vertex
+        is the same in both)."""
+        return label_convention(self.info)
+
+    def in_labelling(self, vertices: np.ndarray) -> np.ndarray:
+        """Ground-truth ``(N, V, 3)`` metres (simulator order) relabelled the way this model predicts."""
+        if self.labels == CANONICAL:
+            return canonical_labels(vertices, self.model.template.vertices)
+        return vertices
+
+    @classmethod
+    def from_checkpoint(cls, path: str | os.PathLike, *, grid_n: int | None = None,
+                        image_size: tuple[int, int] | None = None) -> ClothStateEstimator:
+        """Load ``<stem>.safetensors`` + ``<stem>.json``; when given, ``grid_n`` and ``image_size`` must match."""
+        model, doc = load_checkpoint(path, grid_n=grid_n, image_size=image_size)
+        return cls(model, doc)
+
+    @classmethod
+    def default(cls) -> ClothStateEstimator:
+        """The GAT checkpoint shipped in the repository's ``assets/`` directory."""
+        weights, meta = checkpoint_paths(DEFAULT_CHECKPOINT)
+        if not weights.is_file() or not meta.is_file():
+            raise FileNotFoundError(f"the shipped estimator checkpoint {weights} (+ {meta.name}) is missing; "
+                                    "train one with `clothlift train --data DIR --out runs/gat` and copy its "
+                                    f"best.safetensors and best.json to {weights} and {meta}")
+        return cls.from_checkpoint(weights)
+
+    @property
+    def config(self) -> ModelConfig:
+        return self.model.config
+
+    @property
+    def grid_n(self) -> int:
+        """Vertices per side of the estimated mesh; ``V = grid_n ** 2``."""
+        return self.config.grid_n
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(H, W)`` of the depth images `predict` accepts."""
+        return self.config.image_size
+
+    @property
+    def fill_value(self) -> float:
+        """Depth in metres to write into occluded pixels (the training cutout fill)."""
+        return self.model.fill_value
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def to(self, device: str | torch.device) -> ClothStateEstimator:
+        """Move the model to ``device`` (``"cpu"``, ``"cuda"``, ...); returns self."""
+        self.model.to(device)
+        return self
+
+    @property
+    def camera(self) -> CameraModel | None:
+        """The camera the checkpoint was trained on (None when it records none)."""
+        camera = self.info.get("training", {}).get("camera")
+        return None if camera is None else CameraModel.from_dict(camera)
+
+    def check_fits(self, grid_n: int | None = None, image_size: tuple[int, int] | None = None,
+                   cloth_side: float | None = None, camera: CameraModel | None = None,
+                   target: str = "the environment") -> None:
+        """Raise `estimator.network.checkpoint.CheckpointError` if this checkpoint does not fit ``target``
+        (template, image size, cloth size, camera)."""
+        check_fits(self.config, self.info, grid_n=grid_n, image_size=image_size, cloth_side=cloth_side,
+                   camera=camera, source="the estimator checkpoint", target=target)
+
+    def _as_batch(self, depth: np.ndarray | torch.Tensor) -> torch.Tensor:
+        """Check ``depth`` against the depth-input contract (`estimator.inference.depth_input`) and return it
+        as a ``(B, H, W)`` float32 tensor on the model's device, missing pixels filled."""
+        if not isinstance(depth, (np.ndarray, torch.Tensor)):
+            raise TypeError(f"depth must be a numpy array or torch tensor, got {type(depth).__name__}")
+        is_f32 = depth.dtype == np.float32 if isinstance(depth, np.ndarray) else depth.dtype == torch.float32
+        if not is_f32:
+            raise ValueError(f"depth must be float32 metres, got dtype {depth.dtype}; convert it with "
+                             "depth.astype(np.float32) (numpy) or depth.float() (torch)")
+        h, w = self.image_size
+        if depth.ndim not in (2, 3) or tuple(depth.shape[-2:]) != (h, w):
+            raise ValueError(f"depth must have shape ({h}, {w}) or (B, {h}, {w}) for this checkpoint, got "
+                             f"{tuple(depth.shape)}; render at {w}x{h} or use a checkpoint trained at your size")
+        x = torch.as_tensor(depth)
+        x = (x.unsqueeze(0) if x.ndim == 2 else x).to(self.device)
+        camera = self.camera
+        check_depth(x, self.config.depth_mean, *((camera.znear, camera.zfar) if camera else (None, None)))
+        return fill_missing(x)
+
+    def predict(self, depth: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+        """Estimate the cloth's vertices.
+
+        Args:
+            depth: ``(H, W)`` or ``(B, H, W)`` float32 metres along the optical axis, from the camera the
+                checkpoint was trained on. Pixels that are 0 or NaN are missing (what a real depth camera
+                reports where it sees nothing) and are filled from their nearest valid neighbours first.
+
+        Returns:
+            ``(B, V, 3)`` float32 world-frame vertex positions in metres, row-major grid order (``B = 1``
+            for a single image): a numpy array for numpy input, a tensor on the model's device otherwise.
+
+        Raises:
+            ValueError: the wrong dtype or shape, negative depth, fewer than half the pixels valid, or values
+                that cannot come from the checkpoint's camera (millimetres, a camera far higher or lower than
+                in training): the message says what is expected (`estimator.inference.depth_input`).
+        """
+        x = self._as_batch(depth)
+        with torch.inference_mode():
+            out = self.model(x)
+        return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
+
+    def predict_refined(self, depth: np.ndarray, config: RefineConfig | None = None) -> np.ndarray:
+        """`predict`, then fit each mesh to its depth image (`estimator.inference.refine.refine_to_depth`, with the camera
+        the checkpoint was trained on): ``(H, W)`` or ``(B, H, W)`` float32 metres -> ``(B, V, 3)`` float32
+        metres. About 8 % less test error for the shipped GAT (README), at about 1.5 s a sample on one CPU core."""
+        camera = self.camera
+        if camera is None:
+            raise ValueError("this checkpoint records no training camera, which refinement needs to back-project "
+                             "the depth; use a checkpoint written by `clothlift train` on generated data")
+        batch = self._as_batch(depth)
+        with torch.inference_mode():
+            predicted = self.model(batch).cpu().numpy()
+        return refine_to_depth(predicted, batch.cpu().numpy(), camera, self.model.template, config)
+
+    def predict_steps(self, depth: np.ndarray | torch.Tensor) -> np.ndarray:
+        """``(L + 1, B, V, 3)`` float32 metres: the mesh decoded after the encoder and each GAT update."""
+        if self.config.arch != "gat":
+            raise ValueError("predict_steps needs a GAT checkpoint; this one is the MLP baseline")
+        x = self._as_batch(depth)
+        with torch.inference_mode():
+            out = self.model(x, all_steps=True)
+        return out.cpu().numpy()
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (f"ClothStateEstimator(arch={c.arch}, grid_n={c.grid_n}, image_size={c.image_size}, "
+                f"resnet{c.encoder_depth}x{c.encoder_width}, device={self.device})")

@@ -1,0 +1,110 @@
+"""The estimator network built from a `ModelConfig`.
+
+`EstimatorModel` is ``depth (B, H, W) metres -> resize -> normalise -> ResNet -> GAT or MLP head ->
+vertices (B, V, 3) metres``; with ``pixel_features`` the GAT also samples the ResNet's early feature maps
+where each vertex projects (`EstimatorModel.sample_pixels`).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from estimator.geometry.grid import TemplateGraph
+from estimator.network.baseline import MLPHead
+from estimator.network.config import ModelConfig
+from estimator.network.encoder import ResNetEncoder
+from estimator.network.gat import TemplateGAT
+
+PIXEL_STAGES = 2
+"""Encoder stages (strides 4 and 8) whose feature maps the pixel-aligned node features sample."""
+
+
+class EstimatorModel(nn.Module):
+    """Depth image to cloth mesh: resize, normalise, ResNet encoder, GAT or MLP head.
+
+    Args:
+        config: the architecture, template, image size and depth normalisation.
+
+    Shapes:
+        depth: ``(B, H, W)`` float32 metres, ``(H, W) = config.image_size``.
+        output: ``(B, V, 3)`` float32 metres, world frame, row-major vertex order; ``(L + 1, B, V, 3)``
+        with ``all_steps=True`` (GAT only).
+    """
+
+    def __init__(self, config: ModelConfig):
+        super().__init__()
+        self.config = config
+        self.template = TemplateGraph(config.grid_n, config.cloth_side, config.cloth_z0)
+        self.encoder = ResNetEncoder(config.encoder_depth, config.encoder_width, in_channels=1)
+        f = self.encoder.feature_dim
+        if config.arch == "gat":
+            node_dim = PIXEL_STAGES * config.pixel_features + 1 if config.pixel_features else 0
+            self.head: nn.Module = TemplateGAT(self.template, f, config.latent, config.edge_latent,
+                                               config.message_steps, config.mlp_layers, config.attention_hidden,
+                                               node_feature_dim=node_dim, resample_every=config.pixel_resample_every)
+        else:
+            self.head = MLPHead(self.template, f, config.mlp_hidden)
+        self.pixel_proj = nn.ModuleList(nn.Conv2d(c, config.pixel_features, 1)
+                                        for c in self.encoder.stage_channels[:PIXEL_STAGES]) \
+            if config.pixel_features else None
+        if config.pixel_features:
+            projection = torch.tensor(config.pixel_projection, dtype=torch.float32).reshape(3, 4)
+            self.register_buffer("pixel_projection", projection, persistent=False)
+
+    @property
+    def fill_value(self) -> float:
+        """Depth in metres that cutout and occlusion write (0 after normalisation)."""
+        return self.config.depth_mean
+
+    def preprocess(self, depth: torch.Tensor) -> torch.Tensor:
+        """``(B, H, W)`` metres to the encoder input ``(B, 1, s, s)``, resized and normalised."""
+        x = depth.unsqueeze(1)
+        size = self.config.input_size
+        if size is not None and tuple(x.shape[-2:]) != (size, size):
+            shrink = size <= min(x.shape[-2:])
+            x = F.interpolate(x, size=(size, size), mode="area" if shrink else "bilinear",
+                              align_corners=None if shrink else False)
+        return (x - self.config.depth_mean) / self.config.depth_std
+
+    def features(self, depth: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Global image features ``(B, F)`` and the maps that pixel-aligned features sample (empty without
+        ``pixel_features``): the projected stage maps ``(B, pixel_features, h_k, w_k)`` and the normalised
+        depth ``(B, 1, s, s)``."""
+        x = self.preprocess(depth)
+        if self.pixel_proj is None:
+            return self.encoder(x), []
+        maps, f = self.encoder.stage_maps(x, PIXEL_STAGES)
+        return f, [proj(m) for proj, m in zip(self.pixel_proj, maps)] + [x]
+
+    def sample_pixels(self, maps: list[torch.Tensor], points: torch.Tensor) -> torch.Tensor:
+        """Bilinear samples of ``maps`` (from `features`) where ``points`` ``(B, V, 3)`` (m) project:
+        ``(B, V, PIXEL_STAGES * pixel_features + 1)``; points outside the image take the border's value.
+        The projection runs in float32 even under autocast (bfloat16 rounds a 1.4 m depth to 8 mm)."""
+        p = self.pixel_projection
+        with torch.autocast(points.device.type, enabled=False):
+            hom = points.float() @ p[:, :3].T + p[:, 3]
+        grid = (hom[..., :2] / hom[..., 2:].clamp_min(1e-6)).unsqueeze(1)  # (B, 1, V, 2) in [-1, 1] inside the image
+        sampled = [F.grid_sample(m, grid.to(m.dtype), mode="bilinear", padding_mode="border", align_corners=False)
+                   for m in maps]
+        return torch.cat(sampled, dim=1).squeeze(2).transpose(1, 2)
+
+    def forward(self, depth: torch.Tensor, all_steps: bool = False, return_attention: bool = False
+                ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
+        f, maps = self.features(depth)
+        if isinstance(self.head, TemplateGAT):
+            sampler = (lambda points: self.sample_pixels(maps, points)) if maps else None
+            return self.head(f, sampler, all_steps=all_steps, return_attention=return_attention)
+        if all_steps or return_attention:
+            raise ValueError("all_steps and return_attention need a GAT model; this one is the MLP baseline")
+        return self.head(f)
+
+
+def build_model(config: ModelConfig) -> EstimatorModel:
+    """A freshly initialised model for ``config`` (seed torch first for repeatable weights)."""
+    return EstimatorModel(config)
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
