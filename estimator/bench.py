@@ -15,18 +15,13 @@ from typing import Any
 
 import torch
 
-from estimator.geometry.camera import CameraModel
 from estimator.machine import machine_info
 from estimator.network.config import preset_config
 from estimator.network.model import build_model, count_parameters
 
-TOP_DOWN_CAMERA = CameraModel.top_down(128, 128, 45.0, (0.0, 0.0, 1.4))
-"""The scene's default depth camera (1.4 m above the table, 45 degree field of view), for the
-pixel-aligned variant's projection."""
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "gat": ("gat", {}), "mlp": ("mlp", {}),
-    "gat_pixel": ("gat", {"pixel_features": 16, "pixel_resample_every": 3,  # the shipped GAT
-                          "pixel_projection": tuple(TOP_DOWN_CAMERA.normalized_projection().ravel())}),
+    "gat_global": ("gat", {"pixel_features": 0}),  # the thesis' node input: the image feature only
 }
 """Timed models: name -> (arch, model config overrides of the preset)."""
 
@@ -88,7 +83,7 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
     for device in devices:
         for preset, reps, b in runs:
             for name, (arch, overrides) in VARIANTS.items():
-                if name == "gat_pixel" and preset != "default":
+                if name == "gat_global" and preset != "default":
                     continue  # the variant is timed at the default size only
                 tag = f"{name}_{preset}" + ("_cuda" if device == "cuda" else "")
                 warmup = 3 if preset == "default" else 1

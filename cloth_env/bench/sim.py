@@ -71,7 +71,7 @@ def bench_generation(samples: int = 16, seed: int = 0, config: GeneratorConfig |
 
 def bench_sim(quick: bool = False) -> dict[str, Any]:
     """All simulation figures as one JSON-able dictionary, with the ``machine`` they were measured on (this
-    project's CPU has changed between sessions: compare figures only from the same CPU)."""
+    same command runs several times faster on one CPU than on another: compare figures only from the same CPU)."""
     from estimator.machine import machine_info
 
     seconds = 0.5 if quick else 2.0

@@ -51,18 +51,18 @@ class GeneratorConfig:
     """An action whose settled cloth has a vertex outside the camera image, or an edge longer than
     ``max_settled_stretch``, is undone and drawn again, up to this many times (then the sequence ends),
     so every sample shows the whole cloth."""
-    max_settled_stretch: float | None = 1.10
-    """Longest edge over its rest length that a settled sample may have; None: no limit. About 1 in 300
-    settled states has a fold pinched between layers with one edge over 1.10x (worst 1.13x in 300)."""
+    max_settled_stretch: float = 1.10
+    """Longest edge over its rest length that a settled sample may have. About 1 in 300 settled states has
+    a fold pinched between layers with one edge over 1.10x (worst 1.13x in 300)."""
     speed: float = 0.5
     """Gripper speed while lifting and dragging."""
     settle_max_time: float = 2.0
     """Cap on settling after a release (simulated s)."""
     settle_speed_tol: float = 0.02
     """Settled when no vertex moved faster than this on average over 0.1 s."""
-    settle_noslip_speed: float | None = 0.3
+    settle_noslip_speed: float = 0.3
     """Noslip stays off after a release until no vertex moves faster than this (m/s, over 0.1 s); see
-    `ClothSim.settle`. None: noslip from the release, as data made before this option (`data/c1600`)."""
+    `ClothSim.settle`."""
     shard_size: int = 50
     """Samples per shard file."""
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
@@ -75,8 +75,10 @@ class GeneratorConfig:
             raise ValueError("two_handed_share must be in [0, 1]")
         if not 0 < self.lift_min <= self.lift_max or self.drag_max < 0:
             raise ValueError("need 0 < lift_min <= lift_max and drag_max >= 0")
-        if self.settle_noslip_speed is not None and self.settle_noslip_speed < self.settle_speed_tol:
-            raise ValueError("settle_noslip_speed must be None or at least settle_speed_tol")
+        if self.settle_noslip_speed < self.settle_speed_tol:
+            raise ValueError("settle_noslip_speed must be at least settle_speed_tol")
+        if self.max_settled_stretch < 1.0:
+            raise ValueError("max_settled_stretch must be at least 1 (the rest length)")
         if self.shard_size < 1 or abs(sum(self.split_fractions) - 1.0) > 1e-6:
             raise ValueError("shard_size must be >= 1 and split_fractions must sum to 1")
 
@@ -127,7 +129,7 @@ def apply_action_in_view(sim: ClothSim, config: GeneratorConfig, rng: np.random.
     that fails; return the kept action, or None after ``1 + config.redraws`` failures (the cloth is then
     back in its state before the call)."""
     before = sim.snapshot()
-    limit = np.inf if config.max_settled_stretch is None else config.max_settled_stretch
+    limit = config.max_settled_stretch
     for _ in range(1 + config.redraws):
         action = random_action(sim, config, rng)
         apply_action(sim, action, config)

@@ -164,10 +164,9 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     | ``depth_noise_std`` | float           | 0.0               | Gaussian pixel noise (m) on the observation depth  |
 
     ## Version History
-    - v0: initial version. Unreleased, so changed in place on 2026-12-15: the held cloth is simulated in
-      two substeps per 5 ms step (`ClothConfig.held_substeps`), and noslip waits until a released cloth
-      slows down (`ClothSim.settle`); both change the physics, the start states and the speed (README).
-      Also 2026-12-15: ``depth_noise_std`` (default 0, unchanged observations).
+    - v0: the held cloth is simulated in two substeps per 5 ms step (`ClothConfig.held_substeps`), noslip
+      waits until a released cloth slows down (`ClothSim.settle`), and ``depth_noise_std`` (default 0) adds
+      pixel noise to depth observations.
     """
 
     def __init__(self, obs_mode: str = "mesh_estimated", action_mode: str = "pick_lift",

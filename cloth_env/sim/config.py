@@ -45,15 +45,16 @@ class ClothConfig:
     """Damping (N s/m) of each vertex's slide joints (air drag): a falling spread cloth of the default
     mass reaches about 1.5 m/s."""
     selfcollide: str = "auto"
-    """Flex self-collision mode: ``auto`` (on) or ``none`` (off, for comparison only)."""
+    """Flex self-collision midphase: ``auto`` (MuJoCo's choice), ``bvh``, ``sap`` or ``narrow``. Always on: a
+    crumpled cloth without it passes through itself."""
     timestep: float = 0.005
     """Physics time step (s). 6 ms lets a settled heap stretch edges by 11 %; 5 ms stays under 7 %."""
     held_substeps: int = 2
     """Physics substeps per ``timestep`` while a gripper holds the cloth, each with the timestep and the
     edge and grasp ``solref`` time constants divided by this (MuJoCo allows a time constant down to two
     timesteps, so a shorter step is what makes the edges stiffer). A fold that pulls free of the pile or
-    the table mid-lift jerks the hanging cloth: in 32 generated samples, 2.0 % of held 5 ms steps had an
-    edge over 1.10x rest (worst 1.20x) with 1 substep, none with 2 (worst 1.09x)."""
+    the table mid-lift jerks the hanging cloth: with 1 substep about 2 % of held 5 ms steps have an edge
+    over 1.10x rest (worst 1.20x), with 2 none (worst 1.09x)."""
     solver_iterations: int = 30
     """Newton solver iterations cap per step (it converges in about 5)."""
     noslip_iterations: int = 5
@@ -78,8 +79,8 @@ class ClothConfig:
             raise ValueError("side, mass, radius and timestep must be positive")
         if self.held_substeps < 1:
             raise ValueError(f"held_substeps must be at least 1, got {self.held_substeps}")
-        if self.selfcollide not in ("auto", "none", "bvh", "sap", "narrow"):
-            raise ValueError(f"selfcollide must be auto|none|bvh|sap|narrow, got {self.selfcollide!r}")
+        if self.selfcollide not in ("auto", "bvh", "sap", "narrow"):
+            raise ValueError(f"selfcollide must be auto|bvh|sap|narrow, got {self.selfcollide!r}")
 
     @property
     def spacing(self) -> float:

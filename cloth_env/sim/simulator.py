@@ -216,7 +216,7 @@ class ClothSim:
         self.step(int(round(duration / self.cloth.timestep)))
 
     def settle(self, max_time: float = 2.0, speed_tol: float = 0.02, window: float = 0.1,
-               noslip_speed: float | None = 0.3) -> float:
+               noslip_speed: float = 0.3) -> float:
         """Simulate until the cloth is at rest, or ``max_time`` (s) passed.
 
         At rest means no vertex moved more than ``speed_tol * window`` (m) over the last ``window``
@@ -224,19 +224,18 @@ class ClothSim:
 
         Noslip (hard friction, `ClothConfig.noslip_iterations`) stays off while the cloth falls or slides:
         until a window in which no vertex moved faster than ``noslip_speed`` m/s on average. Its hard
-        friction would pin the part that lands first while the rest still moves and pull edges long (in six
-        runs of 32 to 48 generated samples, the median sample's longest edge fell from 1.030-1.041x rest
-        with noslip from the release to 1.022-1.027x like this), and noslip steps cost more (Newton needs
-        about twice the iterations after a noslip pass). From that window on it stays on, so a resting pile
-        does not creep, and the cloth is only called at rest in a window with noslip on. ``None``: noslip on
-        from the start (the behaviour before this option; the data of the README's tables).
+        friction would pin the part that lands first while the rest still moves and pull edges long (the
+        median generated sample's longest edge is about 1.025x rest like this, about 1.035x with noslip from
+        the release), and noslip steps cost more (Newton needs about twice the iterations after a noslip
+        pass). From that window on it stays on, so a resting pile does not creep, and the cloth is only
+        called at rest in a window with noslip on.
 
         Returns:
             The simulated time it took (s); ``max_time`` means the cap was hit.
         """
         steps = max(1, int(round(window / self.cloth.timestep)))
         elapsed, before = 0.0, self.vertices()
-        sliding = noslip_speed is not None and not self.holding
+        sliding = not self.holding
         try:
             while elapsed < max_time - 1e-9:
                 if sliding:

@@ -140,6 +140,11 @@ class CameraModel:
                                    rtol=0.0, atol=atol)]
 
 
+DEFAULT_CAMERA = CameraModel.top_down(128, 128, 45.0, (0.0, 0.0, 1.4))
+"""The default scene's depth camera (`cloth_env.sim.config.CameraConfig`'s defaults): 128x128 pixels, 45
+degrees vertical field of view, 1.4 m straight above the table's centre."""
+
+
 def visible_vertices(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, tolerance: float
                      ) -> np.ndarray:
     """Which vertices the camera sees: ``(N, V)`` bool for vertices ``(N, V, 3)`` and depth ``(N, H, W)`` (m).

@@ -25,7 +25,7 @@ class MLPHead(nn.Module):
 
     def __init__(self, template: TemplateGraph, feature_dim: int, hidden: tuple[int, ...] = (1024, 1024)):
         super().__init__()
-        self.template_n, self.feature_dim, self.hidden = template.n, feature_dim, tuple(hidden)
+        self.grid_n, self.feature_dim, self.hidden = template.grid_n, feature_dim, tuple(hidden)
         self.scale = template.side / 2
         self.register_buffer("template", torch.from_numpy(template.vertices), persistent=False)
         widths = [feature_dim, *self.hidden, 3 * template.num_vertices]
@@ -45,4 +45,4 @@ class MLPHead(nn.Module):
         return self.template + self.scale * offsets
 
     def extra_repr(self) -> str:
-        return f"n={self.template_n}, feature_dim={self.feature_dim}, hidden={self.hidden}"
+        return f"grid_n={self.grid_n}, feature_dim={self.feature_dim}, hidden={self.hidden}"

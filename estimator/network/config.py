@@ -12,6 +12,7 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from estimator.geometry.camera import DEFAULT_CAMERA
 from estimator.network.encoder import RESNET_LAYOUTS
 
 ARCHS = ("gat", "mlp")
@@ -133,14 +134,16 @@ ADDED_FIELDS: dict[str, Any] = {"pixel_features": 0, "pixel_resample_every": 0, 
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # real time on a 2-core CPU (see README): narrow ResNet-18 on a 96x96 area-downsampled image,
-    # L = 15 updates with 128-wide nodes and 32-wide edge states/messages
-    "default": {},
+    # the shipped GAT, real time on a 2-core CPU (see README): narrow ResNet-18 on a 96x96 area-downsampled
+    # image, L = 15 updates with 128-wide nodes and 32-wide edge states/messages, and 16-channel pixel-aligned
+    # node features from the encoder's first two stages, re-sampled where the mesh is every 3 updates
+    "default": dict(pixel_features=16, pixel_resample_every=3),
     # the thesis' model: 51x51 template, ResNet-34 at full width (512-D), L = 15, latent 128,
     # MeshGraphNets' two-hidden-layer MLPs; 1080x1080 depth (`clothlift generate --preset thesis`)
     # area-downsampled to 256x256 inside the model
     "thesis": dict(grid_n=51, image_height=1080, image_width=1080, input_size=256, encoder_depth=34,
-                   encoder_width=64, latent=128, edge_latent=128, message_steps=15, mlp_layers=2),
+                   encoder_width=64, latent=128, edge_latent=128, message_steps=15, mlp_layers=2,
+                   pixel_features=0),
     # smoke tests and CI: seconds per epoch on a CPU
     "tiny": dict(input_size=32, encoder_width=8, latent=32, edge_latent=16, message_steps=3,
                  attention_hidden=8, mlp_hidden=(128,)),
@@ -150,6 +153,10 @@ PRESETS: dict[str, dict[str, Any]] = {
 def preset_config(preset: str = "default", arch: str = "gat", **overrides: Any) -> ModelConfig:
     """The `ModelConfig` of a preset for an architecture, with optional field overrides.
 
+    The MLP takes a preset's encoder and sizes but not its pixel-aligned node features (it has no nodes). A
+    GAT with pixel features and no ``pixel_projection`` override projects with the default scene camera
+    (`estimator.geometry.camera.DEFAULT_CAMERA`); training replaces it with the dataset's camera.
+
     Args:
         preset: one of `PRESETS` (``"default"``, ``"thesis"``, ``"tiny"``).
         arch: ``"gat"`` or ``"mlp"``.
@@ -157,4 +164,10 @@ def preset_config(preset: str = "default", arch: str = "gat", **overrides: Any) 
     """
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; valid presets are {sorted(PRESETS)}")
-    return ModelConfig(arch=arch).replace(**{**PRESETS[preset], **overrides})
+    fields = dict(PRESETS[preset])
+    if arch != "gat":
+        fields = {k: v for k, v in fields.items() if not k.startswith("pixel_")}
+    fields.update(overrides)
+    if fields.get("pixel_features") and fields.get("pixel_projection") is None:
+        fields["pixel_projection"] = tuple(DEFAULT_CAMERA.normalized_projection().ravel())
+    return ModelConfig(arch=arch).replace(**fields)

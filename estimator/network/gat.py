@@ -157,7 +157,7 @@ class TemplateGAT(nn.Module):
             raise ValueError(f"steps and mlp_layers must be >= 1 and resample_every >= 0, got steps={steps}, "
                              f"mlp_layers={mlp_layers}, resample_every={resample_every}")
         edge_latent = latent if edge_latent is None else edge_latent
-        self.template_n, self.feature_dim, self.latent, self.edge_latent = template.n, feature_dim, latent, edge_latent
+        self.grid_n, self.feature_dim, self.latent, self.edge_latent = template.grid_n, feature_dim, latent, edge_latent
         self.steps, self.mlp_layers, self.attention_hidden = steps, mlp_layers, attention_hidden
         self.scale = template.side / 2
         u = torch.from_numpy(template.vertices)
@@ -234,7 +234,7 @@ class TemplateGAT(nn.Module):
         return (out, attention) if return_attention else out
 
     def extra_repr(self) -> str:
-        return (f"n={self.template_n}, V={self.template.shape[0]}, E={self.senders.numel()}, "
+        return (f"grid_n={self.grid_n}, V={self.template.shape[0]}, E={self.senders.numel()}, "
                 f"feature_dim={self.feature_dim}, latent={self.latent}, edge_latent={self.edge_latent}, "
                 f"steps={self.steps}, mlp_layers={self.mlp_layers}, node_feature_dim={self.node_feature_dim}, "
                 f"resample_every={self.resample_every}")

@@ -36,7 +36,7 @@ from estimator.evaluation.metrics import l1_loss, summary
 from estimator.geometry.grid import canonical_labels
 from estimator.inference.state_estimator import predict_batched
 from estimator.network.checkpoint import AS_GENERATED, CANONICAL
-from estimator.network.config import PRESETS, ModelConfig, preset_config
+from estimator.network.config import ModelConfig, preset_config
 from estimator.network.model import EstimatorModel, build_model
 from estimator.training.run_dir import RunDir, run_checkpoint
 
@@ -154,7 +154,8 @@ def _split_arrays(dataset: ClothDataset, limit: int | None) -> tuple[np.ndarray,
 
 
 def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.ndarray) -> ModelConfig:
-    """The preset's model config with template, image size and depth normalisation taken from the data."""
+    """The preset's model config with template, image size, depth normalisation and (for pixel-aligned
+    features) the camera projection taken from the data."""
     data_fields = {"grid_n": int(manifest["grid_n"]), "cloth_side": float(manifest.get("cloth_side", 0.5)),
                    "cloth_z0": float(manifest.get("cloth_radius", 0.0)),
                    "image_height": int(depth.shape[1]), "image_width": int(depth.shape[2]),
@@ -164,14 +165,13 @@ def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.nd
     if clash:
         raise ValueError(f"model_overrides {clash} contradict the data ({ {k: data_fields[k] for k in clash} }); "
                          "grid, cloth, image size and depth normalisation come from the dataset")
-    fields = {**config.model_overrides, **data_fields}
-    if fields.get("pixel_features", PRESETS[config.preset].get("pixel_features", 0)) and \
-            fields.get("pixel_projection") is None:
+    model_config = preset_config(config.preset, config.model, **config.model_overrides, **data_fields)
+    if model_config.pixel_features and "pixel_projection" not in config.model_overrides:
         camera = camera_of(manifest)
         if camera is None:
             raise ValueError(f"pixel_features needs the dataset's camera, but {config.data}'s manifest records none")
-        fields["pixel_projection"] = tuple(camera.normalized_projection().ravel())
-    return preset_config(config.preset, config.model, **fields)
+        model_config = model_config.replace(pixel_projection=tuple(camera.normalized_projection().ravel()))
+    return model_config
 
 
 def augment(depth: np.ndarray, vertices: np.ndarray, config: TrainConfig, rng: np.random.Generator,

@@ -90,8 +90,7 @@ def _dropped_cloth() -> ClothSim:
     return sim
 
 
-@pytest.mark.parametrize("noslip_speed", [0.3, None])
-def test_settle_turns_noslip_on_only_once_the_cloth_slows_down(noslip_speed):
+def test_settle_turns_noslip_on_only_once_the_cloth_slows_down():
     sim = _dropped_cloth()
     windows = []  # (noslip iterations, largest vertex displacement) of each 0.1 s window
     step = sim.step
@@ -103,18 +102,16 @@ def test_settle_turns_noslip_on_only_once_the_cloth_slows_down(noslip_speed):
         windows.append((iterations, float(np.abs(sim.vertices() - before).max())))
 
     sim.step = recording_step
-    elapsed = sim.settle(max_time=2.0, noslip_speed=noslip_speed)
+    elapsed = sim.settle(max_time=2.0, noslip_speed=0.3)
     iterations = [it for it, _ in windows]
     assert len(windows) == round(elapsed / 0.1) and elapsed < 2.0
     assert iterations[-1] == sim.cloth.noslip_iterations and windows[-1][1] < 0.002  # at rest, with noslip
-    if noslip_speed is None:
-        assert set(iterations) == {sim.cloth.noslip_iterations}
-    else:  # off while the cloth falls faster than 0.3 m/s, then on for good
-        first_on = iterations.index(sim.cloth.noslip_iterations)
-        assert first_on >= 1 and set(iterations[:first_on]) == {0}
-        assert set(iterations[first_on:]) == {sim.cloth.noslip_iterations}
-        assert all(moved > 0.03 for _, moved in windows[:first_on - 1])
-        assert windows[first_on - 1][1] <= 0.03
+    # off while the cloth falls faster than 0.3 m/s, then on for good
+    first_on = iterations.index(sim.cloth.noslip_iterations)
+    assert first_on >= 1 and set(iterations[:first_on]) == {0}
+    assert set(iterations[first_on:]) == {sim.cloth.noslip_iterations}
+    assert all(moved > 0.03 for _, moved in windows[:first_on - 1])
+    assert windows[first_on - 1][1] <= 0.03
     assert sim.model.opt.noslip_iterations == sim.cloth.noslip_iterations  # restored for the resting cloth
     assert sim.edge_stretch().max() < 1.10
 

@@ -122,7 +122,8 @@ def test_pixel_features_need_a_gat_and_a_projection_and_old_configs_load_without
     with pytest.raises(ValueError, match="arch 'gat'"):
         tiny(arch="mlp", pixel_features=4, pixel_projection=(0.0,) * 12)
     with pytest.raises(ValueError, match="pixel_projection"):
-        tiny(pixel_features=4)
+        ModelConfig(pixel_features=4)
+    assert tiny(pixel_features=4).pixel_projection is not None  # presets project with the default camera
     old = tiny().to_dict()
     del old["pixel_features"], old["pixel_projection"], old["pixel_resample_every"]  # written before the option
     assert ModelConfig.from_dict(old) == tiny()

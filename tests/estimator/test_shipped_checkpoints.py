@@ -52,3 +52,16 @@ def test_shipped_checkpoint_tolerates_depth_camera_noise(path, fresh_samples):
     noisy = depth + 0.004 * np.random.default_rng(0).standard_normal(depth.shape, dtype=np.float32)
     clean_error, noisy_error = mve_cm(est.predict(depth), vertices), mve_cm(est.predict(noisy), vertices)
     assert noisy_error < 1.15 * clean_error + 0.2, (clean_error, noisy_error)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])
+def test_the_default_preset_builds_the_shipped_network(path):
+    from cloth_env.sim.config import CameraConfig
+    from estimator.geometry.camera import DEFAULT_CAMERA
+    from estimator.network.checkpoint import read_checkpoint_config
+    from estimator.network.config import preset_config
+
+    shipped, _ = read_checkpoint_config(path)
+    data = {k: getattr(shipped, k) for k in ("grid_n", "cloth_z0", "depth_mean", "depth_std")}  # from the data
+    assert preset_config("default", shipped.arch, **data) == shipped
+    assert camera_model(CameraConfig()) == DEFAULT_CAMERA
