@@ -1,0 +1,69 @@
+"""The package layout: public imports, layers that never import upwards, and no two modules importing each other."""
+
+import ast
+import importlib
+import itertools
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("estimator", "cloth_env", "clothlift")
+LAYER = {"estimator": 0, "cloth_env": 1, "clothlift": 2}
+
+
+def module_imports() -> dict[str, set[str]]:
+    """Every module of the three packages -> the project modules it imports (at any depth in its code)."""
+    graph = {}
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+            targets = set()
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    targets |= {a.name for a in node.names}
+                elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    targets |= {node.module} | {f"{node.module}.{a.name}" for a in node.names}
+            graph[name] = {t for t in targets if t.split(".")[0] in PACKAGES}
+    return graph
+
+
+def test_the_public_imports_work():
+    import gymnasium
+
+    import cloth_env
+    from cloth_env.envs import ClothEnv
+    from estimator import ClothStateEstimator
+    from estimator.dataset import open_dataset
+
+    assert callable(open_dataset) and ClothStateEstimator.default is not None and ClothEnv is not None
+    assert "ClothLift-v0" in gymnasium.registry and cloth_env.ENV_IDS == ("ClothLift-v0",)
+
+
+def test_no_layer_imports_upwards_and_the_estimator_never_imports_mujoco_or_gymnasium():
+    graph = module_imports()
+    for module, targets in graph.items():
+        for target in targets:
+            assert LAYER[target.split(".")[0]] <= LAYER[module.split(".")[0]], f"{module} imports {target}"
+    for path in (ROOT / "estimator").rglob("*.py"):
+        text = path.read_text()
+        assert "import mujoco" not in text and "import gymnasium" not in text, path
+
+
+def test_no_two_modules_import_each_other():
+    graph = module_imports()
+    modules = set(graph)
+    resolved = {m: {t for t in targets if t in modules and t != m} for m, targets in graph.items()}
+    mutual = [(a, b) for a, b in itertools.combinations(sorted(modules), 2)
+              if b in resolved[a] and a in resolved[b] and not (a.startswith(b + ".") or b.startswith(a + "."))]
+    assert mutual == []
+
+
+@pytest.mark.parametrize("module", ["estimator.dataset", "estimator.geometry.camera", "estimator.geometry.grid"])
+def test_numpy_only_modules_do_not_load_torch(module):
+    import subprocess
+    import sys
+
+    code = f"import sys, {module}; assert 'torch' not in sys.modules and 'mujoco' not in sys.modules"
+    assert subprocess.run([sys.executable, "-c", code], cwd=ROOT).returncode == 0
+    importlib.import_module(module)
