@@ -3,8 +3,9 @@
 Models are freshly initialised (speed does not depend on the weights) and timed in eval mode under
 ``torch.inference_mode`` with torch's default thread count; the figure reported is the median of the
 repeats after warm-up. Keys are ``{arch}_{preset}[_cuda]_batch1_ms``, ``..._batch1_hz`` and
-``..._batch{B}_samples_per_s``, plus ``gat_default_batch1_hz``, the number the real-time claim is about;
-``gat_pixel_default_*`` is the GAT with pixel-aligned, re-sampled node features (`estimator.network.gat`).
+``..._batch{B}_samples_per_s``, plus ``gat_default_batch1_hz`` (the shipped GAT: the number the real-time claim is
+about), ``gat_global_default_*`` (the GAT with the thesis' node input, the image feature only) and
+``gat_over_mlp_{preset}_batch1_latency_ratio`` (a ratio from one run, comparable across CPUs).
 """
 
 from __future__ import annotations
@@ -89,4 +90,8 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
                 warmup = 3 if preset == "default" else 1
                 for key, value in time_model(arch, preset, device, reps, b, warmup, overrides).items():
                     result[f"{tag}_{key}"] = value
+        suffix = "_cuda" if device == "cuda" else ""
+        for preset, _, _ in runs:  # within one run, so comparable across machines
+            result[f"gat_over_mlp_{preset}{suffix}_batch1_latency_ratio"] = (
+                result[f"gat_{preset}{suffix}_batch1_ms"] / result[f"mlp_{preset}{suffix}_batch1_ms"])
     return result

@@ -2,20 +2,16 @@
 
 from __future__ import annotations
 
+import tempfile
 import time
 from typing import Any
 
 import numpy as np
 
-from cloth_env.data.generator import GeneratorConfig, generate_shard
+from cloth_env.data.generator import GeneratorConfig, generate_dataset, generate_shard
 from cloth_env.sim.camera import DepthCamera
-from cloth_env.sim.config import (
-    PRESETS,
-    CameraConfig,
-    ClothConfig,
-    SceneConfig,
-    scene_preset,
-)
+from cloth_env.sim.scene import mujoco
+from cloth_env.sim.config import PRESETS, CameraConfig, ClothConfig, SceneConfig, scene_preset
 from cloth_env.sim.simulator import ClothSim
 from estimator.geometry.grid import TemplateGraph
 
@@ -52,21 +48,51 @@ def bench_depth(size: int, frames: int = 30) -> float:
 
 def bench_generation(samples: int = 16, seed: int = 0, config: GeneratorConfig | None = None) -> dict[str, float]:
     """Samples per second of one worker running the generator (physics, view check, depth rendering), the
-    simulated seconds per sample, and the longest edge of each settled sample over its rest length
-    (median and worst), so that speed is never bought with stretch. ``config``: the defaults if None."""
+    share of that wall time spent inside MuJoCo's ``mj_step``, the simulated seconds per sample, and the
+    longest edge of each settled sample over its rest length (median and worst), so that speed is never
+    bought with stretch. ``config``: the defaults if None."""
     config = config or GeneratorConfig()
     sim = ClothSim(config.scene)
     camera = DepthCamera(sim.model, config.scene.camera)
-    start = time.perf_counter()
-    arrays, _ = generate_shard(sim, camera, config, seed, 0, samples)
-    wall = time.perf_counter() - start
+    stepping = [0.0]
+    mj_step = mujoco.mj_step
+
+    def timed_step(*args: Any) -> None:
+        t0 = time.perf_counter()
+        mj_step(*args)
+        stepping[0] += time.perf_counter() - t0
+
+    mujoco.mj_step = timed_step
+    try:
+        start = time.perf_counter()
+        arrays, _ = generate_shard(sim, camera, config, seed, 0, samples)
+        wall = time.perf_counter() - start
+    finally:
+        mujoco.mj_step = mj_step
     camera.close()
     done = len(arrays["depth"])
     simulated = sim.steps_taken * sim.cloth.timestep
     template = TemplateGraph(config.scene.cloth.grid_n, config.scene.cloth.side)
     stretch = template.edge_stretch(arrays["vertices"]).max(axis=1)
-    return {"samples_per_s_per_worker": done / wall, "simulated_s_per_sample": simulated / done, "samples": done,
+    return {"samples_per_s_per_worker": done / wall, "mj_step_share": stepping[0] / wall,
+            "simulated_s_per_sample": simulated / done, "samples": done,
             "settled_edge_stretch_median": float(np.median(stretch)), "settled_edge_stretch_max": float(stretch.max())}
+
+
+def bench_workers(samples: int, workers: tuple[int, ...] = (1, 2), seed: int = 0) -> dict[str, float]:
+    """Generation throughput (samples/s, all workers together) of `generate_dataset` at each worker count,
+    in one run on this machine, and each count's speed-up over the first: how generation scales here."""
+    result: dict[str, float] = {}
+    for count in workers:
+        with tempfile.TemporaryDirectory() as out:
+            start = time.perf_counter()
+            generate_dataset(out, samples, GeneratorConfig(shard_size=max(1, samples // count)), seed=seed,
+                             workers=count, show_progress=False)
+            result[f"generate_samples_per_s_{count}_workers"] = samples / (time.perf_counter() - start)
+    for count in workers[1:]:
+        result[f"generate_speedup_{count}_over_{workers[0]}_workers"] = (
+            result[f"generate_samples_per_s_{count}_workers"] / result[f"generate_samples_per_s_{workers[0]}_workers"])
+    return result
 
 
 def bench_sim(quick: bool = False) -> dict[str, Any]:
@@ -82,4 +108,5 @@ def bench_sim(quick: bool = False) -> dict[str, Any]:
     for size in (128, 1080):
         result[f"depth_fps_{size}"] = bench_depth(size, 10 if quick or size > 512 else 50)
     result.update(bench_generation(4 if quick else 32))
+    result.update(bench_workers(4 if quick else 16))
     return result

@@ -193,6 +193,7 @@ def test_bench_generation_reports_speed_and_settled_stretch():
     result = bench_generation(samples=2, seed=0)
     assert result["samples"] == 2 and result["samples_per_s_per_worker"] > 0
     assert result["simulated_s_per_sample"] > 0.5  # a lift, a drag and at least 0.2 s of settling
+    assert 0.5 < result["mj_step_share"] < 1.0  # physics is most of a sample's time; rendering and checks the rest
     assert 1.0 <= result["settled_edge_stretch_median"] <= result["settled_edge_stretch_max"] < 1.10
 
 

@@ -7,3 +7,5 @@ def test_bench_reports_the_real_time_key():
     for arch in ("gat", "mlp", "gat_global"):
         assert result[f"{arch}_default_batch1_ms"] > 0 and result[f"{arch}_default_batch2_samples_per_s"] > 0
         assert result[f"{arch}_default_weights_mb"] < 25
+    ratio = result["gat_over_mlp_default_batch1_latency_ratio"]
+    assert ratio == result["gat_default_batch1_ms"] / result["mlp_default_batch1_ms"]
