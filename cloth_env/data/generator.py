@@ -20,7 +20,7 @@ from cloth_env.data.shard_pool import run_shards
 from cloth_env.sim.camera import DepthCamera, camera_model
 from cloth_env.sim.config import SceneConfig
 from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
-from estimator.dataset import storage
+from estimator.dataset import parts, storage
 from estimator.geometry.camera import CameraModel
 
 SEQUENCES_PER_SHARD = 1000
@@ -193,12 +193,25 @@ def _run_shard(job: tuple[Path, int, int, int]) -> tuple[int, int]:
 
 
 def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | None = None, seed: int = 0,
-                     workers: int = 1, show_progress: bool = True) -> dict[str, Any]:
+                     workers: int = 1, show_progress: bool = True, shards: tuple[int, int] | None = None
+                     ) -> dict[str, Any]:
     """Generate (or finish generating) a dataset of ``samples`` samples in ``out``.
 
     Shards already on disk are verified and kept, so the same call after an interruption completes the
-    dataset without lost or duplicated samples; a call with a larger ``samples`` grows it. Returns the
-    manifest.
+    dataset without lost or duplicated samples; a call with a larger ``samples`` grows it.
+
+    Args:
+        out: the dataset directory.
+        samples: samples of the whole dataset.
+        config: the generator (defaults if None).
+        seed: the dataset seed; shard ``k`` depends only on it, ``k`` and ``config``.
+        workers: parallel simulator processes (the data does not depend on it).
+        show_progress: a progress bar on stderr.
+        shards: ``(A, B)``: write only shards A to B-1 of the dataset the full call would make, as a part
+            (`estimator.dataset.parts`) for `merge_parts` to join; None: the whole dataset.
+
+    Returns:
+        The manifest; for a part, its ``part.json`` content.
     """
     config = config or GeneratorConfig()
     if samples < 1 or workers < 1:
@@ -208,20 +221,31 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
     config_dict = asdict(config)
     storage.check_or_write_request(out, {"seed": seed, "generator": config_dict})
     counts, pending = storage.pending_shards(out, samples, config.shard_size)
+    if shards is not None:
+        if shards[1] > len(counts):
+            raise ValueError(f"shard range {shards[0]}:{shards[1]} goes past the dataset's {len(counts)} shards "
+                             f"({samples} samples in shards of {config.shard_size})")
+        pending = [(k, count) for k, count in pending if shards[0] <= k < shards[1]]
     todo = [(out, seed, k, count) for k, count in pending]
     started = time.time()
-    bar = tqdm(total=samples, initial=samples - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
+    total = samples if shards is None else sum(counts[shards[0]:shards[1]])
+    bar = tqdm(total=total, initial=total - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
                desc="generate", smoothing=0.1)
     results = run_shards(todo, _run_shard, workers, _init_worker, (config,), bar)
     dropped = sum(lost for _, lost in results)
     bar.close()
-    manifest = storage.build_manifest(
-        out, [storage.shard_name(k) for k in range(len(counts))], seed, config.split_fractions,
-        grid_n=config.scene.cloth.grid_n, cloth_side=config.scene.cloth.side,
-        cloth_radius=config.scene.cloth.radius, camera=camera_model(config.scene.camera).to_dict(), generator=config_dict,
-        source="clothlift generate")
-    storage.write_manifest(out, manifest)
+    fields = dict(grid_n=config.scene.cloth.grid_n, cloth_side=config.scene.cloth.side,
+                  cloth_radius=config.scene.cloth.radius, camera=camera_model(config.scene.camera).to_dict(),
+                  generator=config_dict, source="clothlift generate")
+    if shards is None:
+        result = storage.build_manifest(out, [storage.shard_name(k) for k in range(len(counts))], seed,
+                                        config.split_fractions, **fields)
+        storage.write_manifest(out, result)
+    else:
+        fields.update(seed=seed, split_fractions=list(config.split_fractions))
+        parts.write_part(out, shards, len(counts), samples, fields)
+        result = parts.read_part(out)
     if todo and show_progress:
         tqdm.write(f"generated {sum(j[3] for j in todo)} samples in {time.time() - started:.0f} s "
                    f"({dropped} sequences cut short by an unstable simulation)")
-    return manifest
+    return result

@@ -37,6 +37,8 @@ from estimator.geometry.camera import CameraModel
 
 FORMAT_VERSION = 1
 MANIFEST_NAME = "manifest.json"
+GENERATION_NAME = "generation.json"
+"""The request (seed, config) a dataset directory was started with; see `check_or_write_request`."""
 SPLITS = ("train", "val", "test")
 SHARD_KEYS = {
     "depth": np.float32,
@@ -130,7 +132,7 @@ def check_or_write_request(directory: Path, request: dict[str, Any]) -> None:
     ones. The sample count is not part of it: shard ``k`` is the same whatever the total, so a dataset
     can be grown or cut to a shorter prefix by rerunning with another sample count.
     """
-    path = Path(directory) / "generation.json"
+    path = Path(directory) / GENERATION_NAME
     request = json.loads(json.dumps(request))  # tuples -> lists, as read back
     if path.exists():
         previous = json.loads(path.read_text())
@@ -270,7 +272,14 @@ class ClothDataset(Sequence):
     def arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """All samples of this split stacked: depth ``(N, H, W)`` and vertices ``(N, V, 3)``, float32 metres."""
         if len(self) == 0:
-            raise DatasetError(f"split {self.split!r} of {self.directory} is empty; generate more samples")
+            total, splits = self.manifest["num_samples"], self.manifest["splits"]
+            if self.split is not None and not splits[self.split]:
+                counts = ", ".join(f"{len(splits[s])} {s}" for s in SPLITS)
+                raise DatasetError(f"split {self.split!r} of {self.directory} is empty ({total} samples: {counts}; "
+                                   "splits are drawn per sequence, so a small dataset can leave one empty): use "
+                                   "another split or all samples, or generate more samples")
+            raise DatasetError(f"no samples selected from {self.split or 'all'!r} samples of {self.directory} "
+                               f"({len(splits[self.split]) if self.split else total} there)")
         depth = np.stack([self[i].depth for i in range(len(self))])
         vertices = np.stack([self[i].vertices for i in range(len(self))])
         return depth, vertices

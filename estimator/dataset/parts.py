@@ -1,0 +1,110 @@
+"""Datasets made in parts: a shard range of the full dataset per machine or job, joined by `merge_parts`.
+
+Shard ``k`` of a dataset depends only on the seed, ``k`` and the config, so any machine can write any
+range of shards. A part directory holds its shards, the ``generation.json`` request of the full dataset and
+``part.json``::
+
+    {"format_version": 1, "shards": [A, B], "num_shards": K, "samples": N, "fields": {manifest fields}}
+
+``fields`` are what the dataset's manifest records besides shards and splits (grid, cloth, camera,
+generator config). A part has no ``manifest.json``: it is not a dataset until merged.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+from estimator.dataset.storage import (GENERATION_NAME, DatasetError, build_manifest, read_shard, shard_name,
+                                       write_manifest)
+from estimator.files import read_versioned_json, write_json_atomic
+
+PART_NAME = "part.json"
+PART_VERSION = 1
+
+
+def parse_shard_range(text: str) -> tuple[int, int]:
+    """``"A:B"`` -> ``(A, B)``: shards A to B-1. Raises ValueError with the expected form."""
+    try:
+        a, b = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise ValueError(f"shard range {text!r} must look like A:B (shards A to B-1), e.g. 0:4") from None
+    if not 0 <= a < b:
+        raise ValueError(f"shard range {text!r} must be A:B with 0 <= A < B (shards A to B-1)")
+    return a, b
+
+
+def write_part(directory: Path, shards: tuple[int, int], num_shards: int, samples: int,
+               fields: dict[str, Any]) -> None:
+    """Record that ``directory`` holds shards ``[A, B)`` of a dataset of ``num_shards`` shards, ``samples``
+    samples, whose manifest will carry ``fields``."""
+    write_json_atomic(Path(directory) / PART_NAME, {"format_version": PART_VERSION, "shards": list(shards),
+                                                    "num_shards": num_shards, "samples": samples,
+                                                    "fields": json.loads(json.dumps(fields))})
+
+
+def read_part(directory: Path) -> dict[str, Any]:
+    """A part directory's ``part.json`` (`DatasetError` when it is missing or from another version)."""
+    path = Path(directory) / PART_NAME
+    return read_versioned_json(path, what="dataset part", version=PART_VERSION, error=DatasetError,
+                               missing=f"{path} not found: {directory} is not a part written by "
+                               "`clothlift generate --shards A:B`")
+
+
+def merge_parts(out: str | os.PathLike, parts: list[str | os.PathLike]) -> dict[str, Any]:
+    """Join part directories into one dataset in ``out`` and return its manifest.
+
+    Refuses (`DatasetError`, naming the parts) parts of different requests (seed, config) or sizes, a shard
+    that two parts hold, a shard that no part holds, and a shard file whose sample count is wrong. Shards are
+    hard-linked into ``out`` where the file system allows, copied otherwise; the parts stay as they are.
+    """
+    parts = [Path(p) for p in parts]
+    if not parts:
+        raise DatasetError("merge needs at least one part directory")
+    infos = [read_part(p) for p in parts]
+    requests = [json.loads((p / GENERATION_NAME).read_text()) if (p / GENERATION_NAME).is_file() else None
+                for p in parts]
+    first = parts[0]
+    for part, info, request in zip(parts[1:], infos[1:], requests[1:]):
+        if request != requests[0] or info["fields"] != infos[0]["fields"]:
+            raise DatasetError(f"parts {first} and {part} come from different requests (seed or config differ); "
+                               "merge only parts of the same `clothlift generate` command")
+        if (info["num_shards"], info["samples"]) != (infos[0]["num_shards"], infos[0]["samples"]):
+            raise DatasetError(f"parts {first} and {part} plan datasets of different sizes "
+                               f"({infos[0]['samples']} and {info['samples']} samples)")
+    owner: dict[int, Path] = {}
+    for part, info in zip(parts, infos):
+        for k in range(*info["shards"]):
+            if k in owner:
+                raise DatasetError(f"shard {k} is in both {owner[k]} and {part}: the shard ranges overlap")
+            owner[k] = part
+    num_shards, samples = infos[0]["num_shards"], infos[0]["samples"]
+    missing = [k for k in range(num_shards) if k not in owner]
+    if missing:
+        raise DatasetError(f"no part holds shards {missing[:10]} of {num_shards}; generate them with "
+                           f"--shards A:B and merge again")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    shard_size = -(-samples // num_shards)
+    for k, part in sorted(owner.items()):
+        source, target = part / shard_name(k), out / shard_name(k)
+        count = min(shard_size, samples - k * shard_size)
+        if len(read_shard(source)["depth"]) != count:
+            raise DatasetError(f"{source} holds another number of samples than shard {k} of {samples} should "
+                               f"({count}); regenerate that part")
+        if target.exists():
+            target.unlink()
+        try:
+            os.link(source, target)
+        except OSError:
+            shutil.copyfile(source, target)
+    if requests[0] is not None:
+        (out / GENERATION_NAME).write_text(json.dumps(requests[0], indent=1))
+    fields = dict(infos[0]["fields"])
+    seed, fractions = fields.pop("seed"), tuple(fields.pop("split_fractions"))
+    manifest = build_manifest(out, [shard_name(k) for k in range(num_shards)], seed, fractions, **fields)
+    write_manifest(out, manifest)
+    return manifest

@@ -1,0 +1,59 @@
+"""Shard ranges of one dataset, generated apart and merged, give the dataset the whole command makes."""
+
+import json
+
+import pytest
+
+from cloth_env.data.generator import GeneratorConfig, generate_dataset
+from estimator.dataset import DatasetError, open_dataset
+from estimator.dataset.parts import merge_parts, parse_shard_range
+from estimator.files import file_sha256
+
+CONFIG = GeneratorConfig(shard_size=1, min_actions=1, max_actions=1)
+
+
+@pytest.fixture(scope="module")
+def whole_and_parts(tmp_path_factory):
+    root = tmp_path_factory.mktemp("parts")
+    generate_dataset(root / "whole", 3, CONFIG, seed=3, show_progress=False)
+    generate_dataset(root / "a", 3, CONFIG, seed=3, show_progress=False, shards=(0, 2))
+    generate_dataset(root / "b", 3, CONFIG, seed=3, show_progress=False, shards=(2, 3))
+    return root
+
+
+def test_merged_halves_equal_the_whole_dataset(whole_and_parts):
+    root = whole_and_parts
+    assert not (root / "a" / "manifest.json").exists()  # a part is not a dataset yet
+    manifest = merge_parts(root / "merged", [root / "b", root / "a"])
+    whole = json.loads((root / "whole" / "manifest.json").read_text())
+    assert manifest["shards"] == whole["shards"] and manifest["splits"] == whole["splits"]
+    for k in range(3):
+        name = f"shard_{k:05d}.npz"
+        assert file_sha256(root / "merged" / name) == file_sha256(root / "whole" / name)
+    assert len(open_dataset(root / "merged")) == 3
+
+
+def test_merge_refuses_overlapping_missing_and_mismatched_parts(whole_and_parts, tmp_path):
+    root = whole_and_parts
+    with pytest.raises(DatasetError, match="no part holds shards \\[2\\]"):
+        merge_parts(tmp_path / "m1", [root / "a"])
+    generate_dataset(tmp_path / "c", 3, CONFIG, seed=3, show_progress=False, shards=(1, 3))
+    with pytest.raises(DatasetError, match="shard 1 is in both"):
+        merge_parts(tmp_path / "m2", [root / "a", tmp_path / "c"])
+    other = tmp_path / "other"
+    (other).mkdir()
+    (other / "part.json").write_text((root / "b" / "part.json").read_text())
+    (other / "generation.json").write_text(json.dumps({"seed": 4}))
+    with pytest.raises(DatasetError, match="different requests"):
+        merge_parts(tmp_path / "m3", [root / "a", other])
+    with pytest.raises(DatasetError, match="not a part"):
+        merge_parts(tmp_path / "m4", [root / "whole"])
+
+
+def test_shard_ranges_parse_and_stay_inside_the_dataset(tmp_path):
+    assert parse_shard_range("0:4") == (0, 4)
+    for bad in ("4", "3:1", "a:b"):
+        with pytest.raises(ValueError, match="A:B"):
+            parse_shard_range(bad)
+    with pytest.raises(ValueError, match="goes past the dataset's 3 shards"):
+        generate_dataset(tmp_path / "x", 3, CONFIG, seed=3, show_progress=False, shards=(2, 5))
