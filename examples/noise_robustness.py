@@ -3,7 +3,7 @@
 Measures what `clothlift train --depth-noise-std` buys: each checkpoint is evaluated on the same split with
 the same noise draws (seeded), at every ``--stds`` level (metres). Prints one JSON line per checkpoint.
 
-Usage (the README's figures)::
+Usage (the figures of docs/results.md)::
 
     python examples/noise_robustness.py --data data/c1600 --checkpoints runs/lr633_2e-3/mlp_linear \
         runs/noise633/mlp_linear

@@ -8,7 +8,7 @@ whose worst edge is over ``--limit`` (1.10 by default).
   the gripper moved in that physics step (lifting or lowering) or stood still (the hold before scoring);
   ``--env-kwargs`` changes the env, e.g. its ``lift_speed`` (its start pool is 8 cached states unless given).
 
-Usage (the README's figures)::
+Usage (the figures of docs/results.md)::
 
     python examples/probe_held_stretch.py --samples 16 --seed 0
     python examples/probe_held_stretch.py --env --steps 12 --env-kwargs '{"lift_speed": 0.5}'

@@ -10,7 +10,7 @@ picks rows and splits them over processes.
     python examples/reproduce_table.py --out runs/table --samples 1600 --epochs 24 --lr 5e-4 --lr-final 5e-5 --bf16
 
 (the table without depth noise in docs/experiments.md: 30 min of generation with 2 workers, then about 80 min
-of training on 2 cores for the first four rows. The README's table adds ``--depth-noise-std 0.004``; there
+of training on 2 cores for the first four rows. Table 4.1 in docs/results.md adds ``--depth-noise-std 0.004``; there
 `gat_pixel_resample`, `gat_pixel_every3` (the shipped GAT) and `gat_pixel_every1` took 37, 29 and 44 min each
 on one core.)
 """
@@ -32,9 +32,9 @@ RUNS = {  # name: (model, cutout probability, model config overrides, other Trai
     "gat_nocutout": ("gat", 0.0, {}, {}),
     "gat_pixel": ("gat", 0.5, {"pixel_features": 16}, {}),  # plus image features sampled under each template vertex
     "gat_pixel_resample": ("gat", 0.5, {"pixel_features": 16, "pixel_resample_every": 5}, {}),  # and where predicted
-    # sampled again before every update, and the mesh decoded at each of those points trained too
-    "gat_pixel_every3": ("gat", 0.5, {"pixel_features": 16, "pixel_resample_every": 3}, {"resample_loss_weight": 1.0}),
     # the shipped GAT (assets/estimator_gat): every 3 updates, resampling loss
+    "gat_pixel_every3": ("gat", 0.5, {"pixel_features": 16, "pixel_resample_every": 3}, {"resample_loss_weight": 1.0}),
+    # sampled again before every update, and the mesh decoded at each of those points trained too
     "gat_pixel_every1": ("gat", 0.5, {"pixel_features": 16, "pixel_resample_every": 1}, {"resample_loss_weight": 1.0}),
 }
 

@@ -1,4 +1,5 @@
-"""Where the shipped estimators' error sits, label-free: the README's "The shape alone" figures.
+"""Where the shipped estimators' error sits, label-free: the "Estimator on fresh data" figures
+of docs/results.md.
 
 On every sample of a dataset (e.g. fresh data no model was trained on), writes three JSON files to
 ``--out``:

@@ -9,17 +9,17 @@ bandit (the best pick, the cloth's centre, is a function of the current mesh), w
 regularised Q-learning with a short horizon (``gamma`` 0.9) fits well.
 
 Observations are normalised by running statistics (``VecNormalize``) and the entropy coefficient starts
-at 0.1. Before, on raw observations with SB3's start of 1.0, a 1,200-step run did not learn (63 %
+at 0.1. On raw observations with SB3's start of 1.0 instead, a 1,200-step run did not learn (63 %
 held-out against 58 % for random picks). These settings were chosen with an ad-hoc stand-in task that is
-not in the repository, so its figures are not quoted here; the README's runs are the evidence.
+not in the repository, so its figures are not quoted here; the runs in docs/results.md are the evidence.
 
-The README's runs train with ``success_bonus=1``. With the default reward (``lifted_fraction - 1`` per
+The runs in docs/results.md train with ``success_bonus=1``. With the default reward (``lifted_fraction - 1`` per
 attempt), a failed attempt still lifts about 93 % of the cloth and earns about -0.07 against 0 for a
 success. That gap is smaller than the entropy bonus, and two runs of 800 steps each showed no learning
 (training success 50 % per 50 episodes, flat). The bonus changes the reward, not the task or its success
 criterion.
 
-Usage (the runs of the README: 2,500 steps each, both at once, one core each, about 60 min)::
+Usage (the runs in docs/results.md: 2,500 steps each, one core each, 60 to 100 min)::
 
     python -m cloth_env.envs.start_states --count 100 --pool-seed 0    # training start states (~13 min)
     python -m cloth_env.envs.start_states --count 100 --pool-seed 1    # held-out evaluation states

@@ -183,7 +183,7 @@ def test_start_states_cache_is_reused_and_keyed_by_config(env_files, small_scene
 
 def test_height_cap_on_the_default_cloth_lifts_from_the_centre_not_from_a_corner():
     """The default 21x21 cloth laid flat: a centre grasp clears the table under the 0.40 m cap, a corner
-    grasp cannot (the measured rates over crumpled states are in the README)."""
+    grasp cannot (the measured rates over crumpled states are in docs/results.md)."""
     env = ClothLiftEnv(obs_mode="mesh_true", start_states="generate")
     flat = env.sim.vertices()
     lifted = {}

@@ -46,7 +46,7 @@ def test_shipped_checkpoint_fits_the_default_scene(path, fresh_samples):
 @pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])
 def test_shipped_checkpoint_tolerates_depth_camera_noise(path, fresh_samples):
     """Trained with ``--depth-noise-std 0.004``: 4 mm of pixel noise costs little (6.9 to 6.9 cm for the GAT;
-    the checkpoints shipped until session 6, trained on noiseless depth, went from 6.8 to 17.8 cm)."""
+    checkpoints of the same settings trained on noiseless depth went from 6.8 to 17.8 cm)."""
     est = ClothStateEstimator.from_checkpoint(path)
     depth, vertices = fresh_samples
     noisy = depth + 0.004 * np.random.default_rng(0).standard_normal(depth.shape, dtype=np.float32)
