@@ -1,6 +1,6 @@
-"""clothlift's simulation side: the MuJoCo flex cloth scene (`config`, `scene`, `sim`), the headless depth
-camera (`camera`), the random pick-lift-drag-release generator (`generator`), and the gymnasium
-environments (`envs`, `policies`, `collect`, `bench_env`).
+"""clothlift's simulation side, in the order data flows: `sim` (the MuJoCo flex cloth scene, simulator and
+headless depth camera), `data` (the random pick-lift-drag-release generator, rollout collection, dataset
+stats), `envs` (the gymnasium environments and their policies) and `bench`.
 
 Importing the package only registers the environments with gymnasium (no MuJoCo import):
 

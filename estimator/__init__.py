@@ -1,12 +1,13 @@
 """clothlift's geometry estimator: full 3D cloth mesh from one depth image (ResNet + template-mesh GAT).
 
-Pure torch + numpy; never imports MuJoCo or gymnasium. Modules: `template` (the template graph),
-`encoder` (ResNet), `gat` (the GAT), `baseline` (the MLP head), `model` (config, presets, the network),
-`checkpoint`, `inference` (`ClothStateEstimator`), `train`, `metrics`, `occlusion`, `evaluate`, `figures`,
-`bench`, `cli`, and `dataset` (the dataset format, numpy only).
+Pure torch + numpy; never imports MuJoCo or gymnasium. Subpackages follow the data flow: `geometry` (the
+template grid, the camera model), `dataset` (the on-disk format and augmentations; numpy only), `network`
+(config and presets, ResNet, GAT, MLP baseline, checkpoints), `inference` (`ClothStateEstimator`, the
+depth-input contract, refinement), `training`, `evaluation` (metrics, evaluate, figures); plus `bench`,
+`cli`, `machine` and `files`.
 
 Importing the package is cheap: the names below load torch only when first used, so numpy-only users
-of `estimator.dataset.storage` (the simulator's generator) do not pay for torch.
+of `estimator.dataset` (the simulator's generator) do not pay for torch.
 """
 
 from __future__ import annotations

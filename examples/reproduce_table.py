@@ -26,10 +26,10 @@ from estimator.evaluation.evaluate import evaluate
 from estimator.training.train import TrainConfig, run_checkpoint, train
 
 RUNS = {  # name: (model, cutout probability, model config overrides, other TrainConfig fields)
-    "gat": ("gat", 0.5, {}, {}),
+    "gat": ("gat", 0.5, {"pixel_features": 0}, {}),
     "mlp": ("mlp", 0.5, {}, {}),                          # ours: hidden layers of 1,024 and 1,024
     "mlp_linear": ("mlp", 0.5, {"mlp_hidden": ()}, {}),   # the thesis code's baseline: one nn.Linear
-    "gat_nocutout": ("gat", 0.0, {}, {}),
+    "gat_nocutout": ("gat", 0.0, {"pixel_features": 0}, {}),
     "gat_pixel": ("gat", 0.5, {"pixel_features": 16}, {}),  # plus image features sampled under each template vertex
     "gat_pixel_resample": ("gat", 0.5, {"pixel_features": 16, "pixel_resample_every": 5}, {}),  # and where predicted
     # the shipped GAT (assets/estimator_gat): every 3 updates, resampling loss

@@ -26,9 +26,10 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     a lift higher than its longest hanging length (0.35 m from the centre, 0.71 m from a corner), so under
     the cap only a grasp near the cloth's centre lifts all of it: the agent has to find the centre of a
     crumpled cloth, which a full mesh state (``mesh_estimated``, ``mesh_true``) tells it and a depth image
-    hides. The cap was chosen by measurement (`cloth_env.envs.calibrate`, 40 generator start states): at
-    0.40 m one grasp of the true centre vertex lifts the whole cloth from 100 % of them and one of a corner
-    from 7.5 % (heavily folded cloths); at 0.30 m the centre succeeds from only 85 %.
+    hides. The cap was chosen by measurement (`cloth_env.envs.calibrate` over generator start states): at
+    0.40 m one grasp of the true centre vertex lifts the whole cloth from every start state and one of a
+    corner from a few per cent (heavily folded cloths); at 0.30 m the centre fails from some of them
+    (``docs/results/calibrate_cap.json``).
 
     ## Action Space
     ``action_mode="pick_lift"`` (default): ``Box(-1, 1, (2,), float32)``, one grasp attempt per step.
@@ -46,10 +47,9 @@ class ClothLiftEnv(ClothEnv, EzPickle):
     After a success the cloth stays lifted (the episode ends). Otherwise the gripper lowers to
     ``release_height``, releases, and the cloth settles for at most ``settle_max_time``.
 
-    The default ``lift_speed`` (2 m/s) is a fast lift: the score does not depend on it (over 40 start
-    states a centre grasp succeeds from 100 % at 0.5 and at 2 m/s, a corner grasp from 2.5 % and 5 %), but
-    while the gripper moves the free edges whip and edges stretch transiently (the worst edge over 1.10x
-    rest in 41 % of held physics steps at 2 m/s, 14 % at 1 m/s, 2.7 % at 0.5 m/s; README). Use
+    The default ``lift_speed`` (2 m/s) is a fast lift: the score does not depend on it (a centre grasp
+    succeeds as often at 0.5 as at 2 m/s; ``docs/results/calibrate_lift_speed.jsonl``), but while the
+    gripper moves the free edges whip and edges stretch transiently (``docs/results.md``). Use
     ``lift_speed=0.5`` (the generator's speed, 2.2x slower) where the motion itself matters.
 
     ``action_mode="picker"``: ``Box(-1, 1, (4,), float32)``, a SoftGym-style picker with an action repeat.

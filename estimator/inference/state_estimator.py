@@ -175,7 +175,8 @@ class ClothStateEstimator:
     def predict_refined(self, depth: np.ndarray, config: RefineConfig | None = None) -> np.ndarray:
         """`predict`, then fit each mesh to its depth image (`estimator.inference.refine.refine_to_depth`, with the camera
         the checkpoint was trained on): ``(H, W)`` or ``(B, H, W)`` float32 metres -> ``(B, V, 3)`` float32
-        metres. About 8 % less test error for the shipped GAT (README), at about 1.5 s a sample on one CPU core."""
+        metres. It halves the surface distance of the shipped GAT's meshes and moves its vertex error by a few per
+        cent (``docs/results.md``), at about 1.5 s a sample on one CPU core."""
         camera = self.camera
         if camera is None:
             raise ValueError("this checkpoint records no training camera, which refinement needs to back-project "

@@ -134,7 +134,7 @@ ADDED_FIELDS: dict[str, Any] = {"pixel_features": 0, "pixel_resample_every": 0, 
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # the shipped GAT, real time on a 2-core CPU (see README): narrow ResNet-18 on a 96x96 area-downsampled
+    # the shipped GAT, real time on a 2-core CPU (docs/results.md): narrow ResNet-18 on a 96x96 area-downsampled
     # image, L = 15 updates with 128-wide nodes and 32-wide edge states/messages, and 16-channel pixel-aligned
     # node features from the encoder's first two stages, re-sampled where the mesh is every 3 updates
     "default": dict(pixel_features=16, pixel_resample_every=3),
