@@ -2,14 +2,66 @@
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
+import os
 import queue
 import signal
+import sys
 import threading
+import time
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from tqdm import tqdm
+
+PR_SET_PDEATHSIG = 1
+"""``prctl`` option (linux/prctl.h): the signal the kernel sends a process when its parent dies."""
+
+
+def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """In a child process: make it end as soon as the process ``parent_pid`` that started it is gone.
+
+    A pool's workers otherwise outlive a parent killed with SIGKILL (which no handler sees): orphaned,
+    each keeps a core busy until its current job is done. On Linux the kernel kills this process when
+    its parent dies (``prctl(PR_SET_PDEATHSIG, SIGKILL)``); everywhere a daemon thread also polls
+    ``os.getppid()`` every ``poll_s`` seconds and calls ``os._exit`` once the parent changed (the parent
+    died and the process was re-parented), which also covers a parent that died before this call.
+    """
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # no prctl: the polling thread below still ends the process
+    if os.getppid() != parent_pid:
+        os._exit(1)  # the parent died before the death signal was set up
+
+    def _watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=_watch, name="exit-with-parent", daemon=True).start()
+
+
+def _init_worker(parent_pid: int, initializer: Callable[..., None] | None, *initargs: Any) -> None:
+    exit_with_parent(parent_pid)
+    # Ctrl-C goes to the whole process group: the parent alone handles it (and terminates the pool), so no
+    # worker prints a KeyboardInterrupt traceback of its own
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def worker_initargs(initializer: Callable[..., None] | None = None, initargs: tuple = ()
+                    ) -> dict[str, Any]:
+    """``initializer=`` and ``initargs=`` for a ``multiprocessing`` pool whose workers run ``initializer(*initargs)``,
+    end with this process (`exit_with_parent`) and ignore Ctrl-C (SIGINT), which this process handles:
+    ``ctx.Pool(n, **worker_initargs(init, args))``."""
+    return {"initializer": _init_worker, "initargs": (os.getpid(), initializer, *initargs)}
 
 
 def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initializer: Callable[..., None],
@@ -20,7 +72,11 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
     workers put a number of finished samples; the bar advances by them while the shards run.
 
     A SIGTERM to this process stops the workers too (they would otherwise finish their current shard, a
-    minute or more of CPU, after the parent is gone); shards already written stay, so the same call resumes.
+    minute or more of CPU, after the parent is gone), and so does a SIGKILL: each worker watches this
+    process and exits when it is gone (`exit_with_parent`). Ctrl-C, which the terminal sends to every
+    process of the group, is left to this process (the workers ignore SIGINT): one ``KeyboardInterrupt``
+    here, which terminates the pool, and no traceback from each worker. Shards already written stay (they
+    are written atomically), so the same call resumes.
 
     Returns:
         The jobs' results, in completion order. A worker's exception is raised here.
@@ -29,23 +85,44 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
         return []
     ctx = mp.get_context("spawn")  # MuJoCo's GL contexts and torch threads do not survive a fork
     progress = ctx.Queue()
-    results = []
     pool_size = min(workers, len(jobs))
-    with _sigterm_as_exit(), ctx.Pool(pool_size, initializer=initializer, initargs=(*initargs, progress)) as pool:
-        pending = pool.imap_unordered(run, jobs)
-        while len(results) < len(jobs):
-            try:
-                while True:
-                    bar.update(progress.get(timeout=0.2))
-            except queue.Empty:
-                pass
-            try:
-                results.append(pending.next(timeout=0.01))
-            except mp.TimeoutError:
-                continue
+    with _sigterm_as_exit():
+        with _sigint_ignored():  # the workers start with SIGINT ignored (before their initializer can ignore it)
+            pool = ctx.Pool(pool_size, **worker_initargs(initializer, (*initargs, progress)))
+        with pool:
+            results = _collect(pool, run, jobs, progress, bar)
     while not progress.empty():
         bar.update(progress.get())
     return results
+
+
+def _collect(pool: Any, run: Callable[[Any], Any], jobs: list[Any], progress: Any, bar: tqdm) -> list[Any]:
+    results = []
+    pending = pool.imap_unordered(run, jobs)
+    while len(results) < len(jobs):
+        try:
+            while True:
+                bar.update(progress.get(timeout=0.2))
+        except queue.Empty:
+            pass
+        try:
+            results.append(pending.next(timeout=0.01))
+        except mp.TimeoutError:
+            continue
+    return results
+
+
+@contextmanager
+def _sigint_ignored() -> Iterator[None]:
+    """Ignore SIGINT while the block runs (processes started in it inherit that), where this is the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 @contextmanager

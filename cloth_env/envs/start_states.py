@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from cloth_env.data.generator import GeneratorConfig, apply_action_in_view
+from cloth_env.data.shard_pool import worker_initargs
 from cloth_env.sim.camera import camera_model
 from cloth_env.sim.config import SceneConfig
 from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
@@ -192,7 +193,7 @@ def fill_cache(count: int, pool_seed: int = 0, scene: SceneConfig | None = None,
     jobs = [(generator, count, pool_seed, i) for i in range(count)
             if not (pool.directory / f"state_{i:05d}.npy").is_file()]
     if workers > 1 and len(jobs) > 1:
-        with mp.get_context("spawn").Pool(workers) as p:
+        with mp.get_context("spawn").Pool(workers, **worker_initargs()) as p:  # workers end with this process
             for _ in p.imap_unordered(_fill, jobs):
                 pass
     else:
