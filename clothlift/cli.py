@@ -1,6 +1,9 @@
 """``clothlift``: generate and inspect cloth data, train and evaluate the estimator, benchmark, demo.
 
-Every handler imports its heavy modules (MuJoCo, torch) lazily, so ``clothlift --help`` is fast.
+Every handler imports its heavy modules (MuJoCo, torch) lazily, so ``clothlift --help`` is fast. Expected
+errors (a missing or corrupt dataset or checkpoint, a bad argument) print one ``clothlift: error: ...`` line
+and exit with status 2; ``--debug`` (or ``CLOTHLIFT_DEBUG=1``) shows their traceback
+(`estimator.cli.run_command`).
 """
 
 from __future__ import annotations
@@ -20,8 +23,7 @@ def _generate(args: argparse.Namespace) -> int:
     if args.image_size:
         scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=args.image_size,
                                                                       height=args.image_size))
-    legacy = {"settle_noslip_speed": None} if args.noslip_from_release else {}
-    config = GeneratorConfig(scene=scene, two_handed_share=args.two_handed_share, shard_size=args.shard_size, **legacy)
+    config = GeneratorConfig(scene=scene, two_handed_share=args.two_handed_share, shard_size=args.shard_size)
     manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=args.workers,
                                 show_progress=not args.no_progress)
     splits = {k: len(v) for k, v in manifest["splits"].items()}
@@ -34,6 +36,9 @@ def _show(args: argparse.Namespace) -> int:
     from estimator.dataset.storage import open_dataset
 
     data = open_dataset(args.data, args.split)
+    if not -len(data) <= args.index < len(data):
+        raise ValueError(f"--index {args.index} is out of range: {args.data} [{args.split or 'all'}] has "
+                         f"{len(data)} samples")
     sample = data[args.index]
     title = f"{args.data} [{args.split or 'all'} #{args.index}] sequence {sample.sequence} step {sample.step}"
     print(save_sample_figure(sample.depth, sample.vertices, args.out, title))
@@ -56,11 +61,11 @@ def _bench(args: argparse.Namespace) -> int:
     elif args.target == "estimator":
         from estimator.bench import bench_estimator
 
-        result = bench_estimator()
+        result = bench_estimator(repeats=10, thesis_repeats=2) if args.quick else bench_estimator()
     else:
         from cloth_env.bench.env import bench_env
 
-        result = bench_env()
+        result = bench_env(quick=args.quick)
     print(json.dumps(result, indent=1) if args.json else "\n".join(f"{k}: {v}" for k, v in result.items()))
     return 0
 
@@ -73,8 +78,26 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+BENCH_TARGETS = """\
+benchmarks of this machine (each result also records the machine it ran on):
+  sim        the simulator: physics steps/s and real-time factor of the default
+             (21x21) and thesis (51x51) cloth while a grasp drags it in a
+             circle; depth frames/s at 128 and 1080 px; generator samples/s of
+             one worker, with the settled samples' edge stretch
+  estimator  the depth -> mesh estimator (GAT, pixel-feature GAT, MLP
+             baseline): batch-1 latency (ms, Hz) and batched throughput
+             (samples/s) at the default and thesis sizes, on the CPU and on
+             CUDA when available
+  env        ClothLift-v0: steps/s in every action x observation mode, with
+             the shares of physics, depth rendering and estimation"""
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="clothlift", description=__doc__.splitlines()[0])
+    from estimator.cli import HelpFormatter, add_debug_option
+
+    parser = argparse.ArgumentParser(prog="clothlift", description=__doc__.splitlines()[0],
+                                     formatter_class=HelpFormatter)
+    add_debug_option(parser, top_level=True)
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("generate", help="simulate random pick-lift-drag-release sequences into a dataset")
@@ -84,28 +107,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="generation seed")
     p.add_argument("--preset", choices=("default", "thesis"), default="default",
                    help="default: 21x21 cloth, 128x128 depth; thesis: 51x51 cloth, 1080x1080 depth")
-    p.add_argument("--image-size", type=int, help="depth image side in pixels (overrides the preset's)")
+    p.add_argument("--image-size", type=int,
+                   help="depth image side in pixels, overriding the preset's [default: the preset's]")
     p.add_argument("--two-handed-share", type=float, default=0.2, help="share of two-handed actions")
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
-    p.add_argument("--noslip-from-release", action="store_true",
-                   help="hard friction from the release on, as the settling of data made before 2026-12-15")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_generate)
 
     p = sub.add_parser("show", help="plot one sample: depth image beside its 3D mesh")
     p.add_argument("data", help="dataset directory")
     p.add_argument("--index", type=int, default=0, help="sample index inside the split")
-    p.add_argument("--split", choices=("train", "val", "test"), default=None, help="split (default: all samples)")
+    p.add_argument("--split", choices=("train", "val", "test"), default=None, help="split [default: all samples]")
     p.add_argument("--out", required=True, help="output PNG file")
     p.set_defaults(func=_show)
 
     p = sub.add_parser("stats", help="wrinkle and layer-interpenetration figures of a dataset (JSON)")
     p.add_argument("data", help="dataset directory")
-    p.add_argument("--split", choices=("train", "val", "test"), default=None)
+    p.add_argument("--split", choices=("train", "val", "test"), default=None, help="split [default: all samples]")
     p.set_defaults(func=_stats)
 
-    p = sub.add_parser("bench", help="benchmarks, printed as JSON with --json")
-    p.add_argument("target", choices=("sim", "estimator", "env"))
+    p = sub.add_parser("bench", help="benchmarks of this machine, printed as JSON with --json",
+                       description=BENCH_TARGETS)
+    p.add_argument("target", choices=("sim", "estimator", "env"), help="what to measure (see above)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run, noisier figures)")
     p.set_defaults(func=_bench)
@@ -113,7 +136,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="the main job on the embedded defaults: simulate, render, estimate, plot")
     p.add_argument("--out", default="out/demo", help="output directory")
     p.add_argument("--samples", type=int, default=4, help="samples to generate")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="generation and episode seed")
     p.set_defaults(func=_demo)
 
     from cloth_env.data.collect import add_collect_subcommand
@@ -121,12 +144,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_subcommands(sub)
     add_collect_subcommand(sub)
+    for command in sub.choices.values():  # every subcommand: defaults in its help, --debug after it too
+        command.formatter_class = HelpFormatter
+        add_debug_option(command)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    return int(args.func(args) or 0)
+    """Run ``clothlift ARGV``; return the exit status (2 for an expected error, see the module docstring)."""
+    from estimator.cli import run_command
+
+    return run_command(build_parser(), argv)
 
 
 if __name__ == "__main__":

@@ -1,15 +1,109 @@
 """`clothlift train` and `clothlift evaluate`: argparse front ends that parse into `TrainConfig` / `evaluate`.
 
 The main ``clothlift`` CLI calls `add_subcommands` on its subparsers; handlers import torch lazily, so
-``clothlift --help`` stays fast.
+``clothlift --help`` stays fast. `HelpFormatter` (every option's help names its default) and `run_command`
+(expected errors as one ``PROG: error: ...`` line and exit status 2, tracebacks only for bugs or with
+``--debug``) are shared by every ``clothlift`` subcommand.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import re
 import sys
+from pathlib import Path
 from typing import Any
+
+_STATES_DEFAULT = re.compile(r"[\[(]default[: ]", re.IGNORECASE)
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter, argparse.ArgumentDefaultsHelpFormatter):
+    """Appends ``(default: X)`` to the help of every option that takes a value, unless the help states its
+    default itself (``[default: ...]`` or ``(default: ...)``, e.g. where None stands for "all"), the option is
+    required, or its default is None; flags (``store_true``) show none. Descriptions keep their line breaks."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if (_STATES_DEFAULT.search(text) or action.required or not action.option_strings or action.nargs == 0
+                or action.default is None or action.default is argparse.SUPPRESS):
+            return text
+        return f"{text} (default: %(default)s)"
+
+
+def debug_requested(args: argparse.Namespace | None = None) -> bool:
+    """``--debug`` was given or the environment sets ``CLOTHLIFT_DEBUG`` (to anything but 0/false/no)."""
+    if args is not None and getattr(args, "debug", False):
+        return True
+    return os.environ.get("CLOTHLIFT_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
+
+
+_PROJECT = Path(__file__).resolve().parents[1]
+_PROJECT_PACKAGES = tuple(str(_PROJECT / name) + os.sep for name in ("cloth_env", "estimator", "clothlift"))
+
+
+def _raised_by_project(err: BaseException) -> bool:
+    """Whether ``err`` was raised in clothlift's own code (a deliberate ``raise ValueError("...")`` that says
+    what is wrong), not deep inside numpy, torch or the standard library (a bug)."""
+    tb = err.__traceback__
+    if tb is None:
+        return False
+    while tb.tb_next is not None:
+        tb = tb.tb_next
+    return os.path.realpath(tb.tb_frame.f_code.co_filename).startswith(_PROJECT_PACKAGES)
+
+
+def expected_error(err: BaseException) -> bool:
+    """An error of the user's input or machine, not a bug: a bad or missing dataset (`DatasetError`) or
+    checkpoint (`CheckpointError`), a missing or existing path (`FileNotFoundError`, `FileExistsError`, ...),
+    no OpenGL for rendering (`RenderBackendError`), or a ``ValueError`` that clothlift raised about an argument.
+    """
+    if isinstance(err, (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError)):
+        return True
+    for module, name in (("estimator.dataset.storage", "DatasetError"), ("estimator.network.checkpoint",
+                         "CheckpointError"), ("cloth_env.sim.gl_backend", "RenderBackendError")):
+        loaded = sys.modules.get(module)  # not imported: err cannot be one of its errors (and torch stays unloaded)
+        if loaded is not None and isinstance(err, getattr(loaded, name)):
+            return True
+    return isinstance(err, ValueError) and _raised_by_project(err)
+
+
+def error_message(err: BaseException) -> str:
+    """``err`` as one line."""
+    if isinstance(err, OSError) and err.filename is not None and err.strerror:
+        text = f"{err.strerror}: {err.filename}"
+    else:
+        text = str(err)
+    return " ".join(text.split()) or type(err).__name__
+
+
+def run_command(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
+    """Parse ``argv`` and run the subcommand's ``func``; return the exit status.
+
+    Expected errors (`expected_error`) print one line ``PROG: error: MESSAGE`` on stderr and return 2, like
+    argparse's own usage errors; Ctrl-C prints ``PROG: interrupted`` and returns 130. Any other exception is
+    a bug and keeps its traceback. ``--debug`` or ``CLOTHLIFT_DEBUG=1`` shows the traceback of every error.
+    """
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        if debug_requested(args):
+            raise
+        print(f"{parser.prog}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:  # re-raised unless expected
+        if debug_requested(args) or not expected_error(err):
+            raise
+        print(f"{parser.prog}: error: {error_message(err)}", file=sys.stderr)
+        return 2
+
+
+def add_debug_option(parser: argparse.ArgumentParser, top_level: bool = False) -> None:
+    """``--debug``: on the top-level parser, and on each subcommand (so it may follow the subcommand too)."""
+    parser.add_argument("--debug", action="store_true", default=False if top_level else argparse.SUPPRESS,
+                        help="show the full traceback of an error (also: environment CLOTHLIFT_DEBUG=1)")
 
 
 def _override(text: str) -> tuple[str, Any]:
@@ -77,67 +171,76 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     """Add ``train`` and ``evaluate`` to the ``clothlift`` CLI's subparsers (each sets ``func``)."""
-    p = subparsers.add_parser("train", help="train the depth -> mesh estimator (GAT or MLP baseline)")
+    p = subparsers.add_parser("train", help="train the depth -> mesh estimator (GAT or MLP baseline)",
+                              formatter_class=HelpFormatter)
     p.add_argument("--data", required=True, help="dataset directory from `clothlift generate`")
     p.add_argument("--model", choices=("gat", "mlp"), default="gat", help="GAT or the MLP baseline")
     p.add_argument("--out", required=True, help="run directory (checkpoints, metrics.csv, resume state)")
     p.add_argument("--preset", choices=("default", "thesis", "tiny"), default="default", help="model preset")
     p.add_argument("--set", action="append", type=_override, metavar="KEY=VALUE",
-                   help="override a model config field, e.g. --set encoder_width=16 (repeatable)")
-    # defaults of None fall back to TrainConfig's (shown in brackets)
-    p.add_argument("--epochs", type=int, help="passes over the train split [20]")
-    p.add_argument("--batch-size", type=int, help="samples per Adam step [8]")
-    p.add_argument("--lr", type=float, help="Adam learning rate before the drop [1e-4]")
-    p.add_argument("--lr-final", type=float, help="learning rate for the last half of the epochs [1e-5]")
-    p.add_argument("--seed", type=int, help="seed of weights, shuffles and cutout [0]")
-    p.add_argument("--cutout-prob", type=float, help="per-image cutout probability, 0 disables cutout [0.5]")
-    p.add_argument("--cutout-count", type=int, help="maximum cutout rectangles per image [2]")
+                   help="override a model config field, e.g. --set encoder_width=16 (repeatable) "
+                        "[default: the preset's config]")
+    # defaults of None fall back to TrainConfig's (the "[default: X]" in each help; tests/test_cli.py checks them)
+    p.add_argument("--epochs", type=int, help="passes over the train split [default: 20]")
+    p.add_argument("--batch-size", type=int, help="samples per Adam step [default: 8]")
+    p.add_argument("--lr", type=float, help="Adam learning rate before the drop [default: 0.0001]")
+    p.add_argument("--lr-final", type=float, help="learning rate for the last half of the epochs [default: 1e-05]")
+    p.add_argument("--seed", type=int, help="seed of weights, shuffles and cutout [default: 0]")
+    p.add_argument("--cutout-prob", type=float,
+                   help="per-image cutout probability, 0 disables cutout [default: 0.5]")
+    p.add_argument("--cutout-count", type=int, help="maximum cutout rectangles per image [default: 2]")
     p.add_argument("--cutout-size", type=float, nargs=2, metavar=("MIN", "MAX"),
-                   help="cutout rectangle side range, fractions of the image side [0.1 0.3]")
+                   help="cutout rectangle side range, fractions of the image side [default: 0.1 0.3]")
     p.add_argument("--rotate-prob", type=float,
-                   help="probability of turning a training sample by random quarter turns about the camera axis [0]")
+                   help="probability of turning a training sample by random quarter turns about the camera axis "
+                        "[default: 0.0]")
     p.add_argument("--depth-noise-std", type=float,
-                   help="largest per-image std of Gaussian depth noise on training images, metres; 0: off [0]")
+                   help="largest per-image std of Gaussian depth noise on training images, metres; 0: off "
+                        "[default: 0.0]")
     p.add_argument("--resample-loss-weight", type=float,
-                   help="pixel-resampling GAT: weight of the L1 loss of the meshes it re-samples at; 0: off [0]")
-    p.add_argument("--max-samples", type=int, help="use only this many training samples [all]")
+                   help="pixel-resampling GAT: weight of the L1 loss of the meshes it re-samples at; 0: off "
+                        "[default: 0.0]")
+    p.add_argument("--max-samples", type=int, help="use only this many training samples [default: all]")
     p.add_argument("--canonical-labels", action="store_true",
                    help="relabel targets by the grid symmetry closest to the flat template (TRTM)")
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast: faster on CPUs with AMX or AVX512-BF16, "
                    "slower on others (train warns)")
-    p.add_argument("--device", help="torch device, e.g. cpu or cuda [cpu]")
-    p.add_argument("--threads", type=int, help="torch CPU threads; 1 if another job shares a 2-core CPU [all]")
+    p.add_argument("--device", help="torch device, e.g. cpu or cuda [default: cpu]")
+    p.add_argument("--threads", type=int,
+                   help="torch CPU threads; 1 if another job shares a 2-core CPU [default: all cores]")
     p.add_argument("--resume", action="store_true", help="continue the interrupted run in --out")
     p.add_argument("--no-progress", action="store_true", help="no progress bar or per-epoch lines")
     p.set_defaults(func=_train)
 
     p = subparsers.add_parser("evaluate", help="l1 / mve / mve_sym / p2s of a checkpoint, clean and occluded",
-                              formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                              formatter_class=HelpFormatter)
     p.add_argument("--checkpoint", required=True, help="CKPT.safetensors (with CKPT.json beside it)")
     p.add_argument("--data", required=True, help="dataset directory")
     p.add_argument("--split", choices=("train", "val", "test", "all"), default="test",
                    help="'all': every sample (a dataset no model was trained on)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
-    p.add_argument("--figures", metavar="DIR", default=None, help="write the thesis' figures 4.1-4.5 here")
+    p.add_argument("--figures", metavar="DIR", default=None,
+                   help="write the thesis' figures 4.1-4.5 here [default: no figures]")
     p.add_argument("--baseline", metavar="CKPT", default=None,
-                   help="an MLP checkpoint: evaluated too, and drawn beside the GAT (Fig. 4.3)")
+                   help="an MLP checkpoint: evaluated too, and drawn beside the GAT (Fig. 4.3) [default: none]")
     p.add_argument("--seed", type=int, default=0, help="occlusion and figure-sample seed")
-    p.add_argument("--max-samples", type=int, default=None)
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: all cores)")
+    p.add_argument("--max-samples", type=int, default=None,
+                   help="evaluate only the split's first N samples [default: all]")
+    p.add_argument("--batch-size", type=int, default=64, help="inference batch size")
+    p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads [default: all cores]")
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="also score the predictions fitted to their depth images in N Adam steps "
-                        "(estimator.inference.refine; 150 is the default fit, 0: off)")
+                        "(estimator.inference.refine; 150 is the usual fit, 0: off)")
     p.set_defaults(func=_evaluate)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Stand-alone entry (``python -m estimator.cli train ...``); ``clothlift`` is the usual one."""
-    parser = argparse.ArgumentParser(prog="python -m estimator.cli")
+    parser = argparse.ArgumentParser(prog="python -m estimator.cli", formatter_class=HelpFormatter)
+    add_debug_option(parser, top_level=True)
     add_subcommands(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    return args.func(args)
+    return run_command(parser, argv)
 
 
 if __name__ == "__main__":

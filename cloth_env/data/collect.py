@@ -200,9 +200,21 @@ def _collect(args: argparse.Namespace) -> int:
 
 def add_collect_subcommand(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``collect`` to a ``clothlift`` subparsers object; returns its parser."""
+    from estimator.cli import HelpFormatter
+
+    def json_object(text: str) -> str:  # checked here, so a typo is a usage error, not a traceback
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise argparse.ArgumentTypeError(f"not JSON ({err}): {text!r}") from err
+        if not isinstance(value, dict):
+            raise argparse.ArgumentTypeError(f"expects a JSON object such as '{{\"height_cap\": 0.4}}', got {text!r}")
+        return text
+
     p = subparsers.add_parser("collect", help="run a policy in a gymnasium cloth env and write the states it visits "
-                                              "as a dataset (the format of `clothlift generate`)")
-    p.add_argument("--env", default="ClothLift-v0", help="registered environment id (default ClothLift-v0)")
+                                              "as a dataset (the format of `clothlift generate`)",
+                              formatter_class=HelpFormatter)
+    p.add_argument("--env", default="ClothLift-v0", help="registered environment id")
     p.add_argument("--policy", required=True,
                    help="random | centre_estimated | centre_true | PATH of a stable-baselines3 model .zip")
     p.add_argument("--out", required=True, help="dataset directory (created; rerun the same command to resume)")
@@ -210,8 +222,8 @@ def add_collect_subcommand(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="collection seed")
     p.add_argument("--obs-mode", choices=("mesh_estimated", "mesh_true", "depth"), default=None,
                    help="observation mode (default: mesh_true for random/centre_true, else mesh_estimated)")
-    p.add_argument("--env-kwargs", default=None,
-                   help='JSON keyword arguments of gymnasium.make, e.g. \'{"height_cap": 0.4}\'')
+    p.add_argument("--env-kwargs", default=None, type=json_object,
+                   help='JSON keyword arguments of gymnasium.make, e.g. \'{"height_cap": 0.4}\' [default: none]')
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
     p.add_argument("--workers", type=int, default=1, help="parallel environment processes (data does not depend on it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -31,8 +31,17 @@ def cloth_threshold(z0: float) -> float:
 def load_split(data_dir: str | os.PathLike, split: str, max_samples: int | None = None
                ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """Depth ``(N, H, W)``, vertices ``(N, V, 3)`` (float32 metres) and the manifest of a split (``"all"``:
-    every sample, e.g. of a dataset that no model was trained on)."""
+    every sample, e.g. of a dataset that no model was trained on). An empty split is a `DatasetError` that
+    says what to do."""
+    from estimator.dataset.storage import DatasetError
+
     dataset = open_dataset(data_dir, None if split == "all" else split)
+    if len(dataset) == 0:  # a small dataset can leave a split empty (splits are drawn per sequence)
+        splits = dataset.manifest["splits"]
+        held = "/".join(s for s, indices in splits.items() if indices)
+        raise DatasetError(f"split {split!r} of {data_dir} is empty ({dataset.manifest['num_samples']} samples, "
+                           f"all in {held}): pass --split all (split='all') to evaluate every sample, or generate "
+                           "more samples")
     if max_samples is not None:
         dataset = dataset.subset(slice(0, max_samples))
     depth, vertices = dataset.arrays()
