@@ -47,11 +47,28 @@ def test_sb3_subproc_vec_env_with_two_workers_and_sac(small_kwargs):
 
 
 def test_ppo_mlp_policy_on_the_picker_mode(small_kwargs):
+    """PPO collects one 16-step rollout of real depth observations, takes one epoch of Adam steps on it (its
+    weights move, its loss is finite), and its policy then acts in the picker's action space."""
+    import torch
     from stable_baselines3 import PPO
 
     env = gym.make("ClothLift-v0", **small_kwargs("depth", "picker"))
-    model = PPO("MlpPolicy", env, n_steps=16, batch_size=8, n_epochs=1, seed=0, policy_kwargs={"net_arch": [16]},
-                device="cpu")
-    model.set_logger(Logger(None, []))
-    model.learn(total_timesteps=16)
-    env.close()
+    try:
+        model = PPO("MlpPolicy", env, n_steps=16, batch_size=8, n_epochs=1, seed=0, policy_kwargs={"net_arch": [16]},
+                    device="cpu")
+        model.set_logger(Logger(None, []))
+        before = [p.detach().clone() for p in model.policy.parameters()]
+        model.learn(total_timesteps=16)
+        assert model.num_timesteps == 16 and model._n_updates == 1
+        observations = model.rollout_buffer.observations.reshape(16, -1)
+        assert observations.shape[1] == env.observation_space.shape[0]
+        assert all(env.observation_space.contains(o.astype(np.float32)) for o in observations)
+        assert len({o.tobytes() for o in observations}) > 1  # the cloth and picker moved during the rollout
+        assert np.isfinite(model.logger.name_to_value["train/loss"])
+        changed = [not torch.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True)]
+        assert all(changed), "every policy and value weight takes an Adam step"
+        obs, _ = env.reset(seed=3)
+        action, _ = model.predict(obs, deterministic=True)
+        assert action.shape == env.action_space.shape == (4,) and env.action_space.contains(action)
+    finally:
+        env.close()
