@@ -21,7 +21,7 @@ def test_async_vector_env_with_two_workers(small_kwargs):
         assert not np.array_equal(obs[0], obs[1])  # two start states, two renderers, two estimators
         envs.action_space.seed(0)
         for _ in range(4):
-            obs, rewards, terminated, truncated, infos = envs.step(envs.action_space.sample())
+            obs, rewards, _, _, infos = envs.step(envs.action_space.sample())
             assert np.isfinite(obs).all() and all(envs.single_observation_space.contains(o) for o in obs)
             assert rewards.shape == (2,) and infos["lifted_fraction"].shape == (2,)
     finally:

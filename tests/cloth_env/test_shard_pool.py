@@ -147,10 +147,13 @@ def test_exit_with_parent_polling_fallback_without_prctl(tmp_path):
 def test_ctrl_c_to_clothlift_generate_is_one_line_and_stops_its_workers(tmp_path):
     """A terminal's Ctrl-C reaches the whole process group: the parent reports it in one line and exits 130;
     the workers (which ignore SIGINT) print nothing and end with the pool."""
-    parent = subprocess.Popen([sys.executable, "-m", "clothlift.cli", "generate", "--out", str(tmp_path / "data"),
+    # clothlift as in a terminal: SIGINT raises KeyboardInterrupt even where the test runner's SIGINT is ignored
+    # (background jobs inherit SIG_IGN, which Python then keeps)
+    clothlift = ("import runpy, signal; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                 "runpy.run_module('clothlift.cli', run_name='__main__', alter_sys=True)")
+    parent = subprocess.Popen([sys.executable, "-c", clothlift, "generate", "--out", str(tmp_path / "data"),
                                "--samples", "40", "--shard-size", "10", "--workers", "2", "--no-progress"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
-                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # as in a terminal
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         def workers() -> set[int]:
             return {c for c in _children(parent.pid) if "multiprocessing.spawn" in _cmdline(c)}
