@@ -18,14 +18,29 @@ def _generate(args: argparse.Namespace) -> int:
 
     from cloth_env.data.generator import GeneratorConfig, generate_dataset
     from cloth_env.sim.config import scene_preset
+    from estimator.dataset.parts import parse_shard_range
 
     scene = scene_preset(args.preset)
     if args.image_size:
         scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=args.image_size,
                                                                       height=args.image_size))
     config = GeneratorConfig(scene=scene, two_handed_share=args.two_handed_share, shard_size=args.shard_size)
+    shards = parse_shard_range(args.shards) if args.shards else None
     manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=args.workers,
-                                show_progress=not args.no_progress)
+                                show_progress=not args.no_progress, shards=shards)
+    if shards is not None:
+        print(f"{args.out}: shards {shards[0]} to {shards[1] - 1} of {manifest['num_shards']}; join the parts with "
+              "`clothlift merge OUT PART...`")
+        return 0
+    splits = {k: len(v) for k, v in manifest["splits"].items()}
+    print(f"{args.out}: {manifest['num_samples']} samples in {len(manifest['shards'])} shards, splits {splits}")
+    return 0
+
+
+def _merge(args: argparse.Namespace) -> int:
+    from estimator.dataset.parts import merge_parts
+
+    manifest = merge_parts(args.out, args.parts)
     splits = {k: len(v) for k, v in manifest["splits"].items()}
     print(f"{args.out}: {manifest['num_samples']} samples in {len(manifest['shards'])} shards, splits {splits}")
     return 0
@@ -111,8 +126,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="depth image side in pixels, overriding the preset's [default: the preset's]")
     p.add_argument("--two-handed-share", type=float, default=0.2, help="share of two-handed actions")
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
+    p.add_argument("--shards", metavar="A:B",
+                   help="write only shards A to B-1 of the dataset the full command makes, as a part for "
+                        "`clothlift merge` [default: all shards]")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_generate)
+
+    p = sub.add_parser("merge", help="join parts made with `generate --shards A:B` into one dataset")
+    p.add_argument("out", help="dataset directory to write")
+    p.add_argument("parts", nargs="+", help="part directories (together they must hold every shard once)")
+    p.set_defaults(func=_merge)
 
     p = sub.add_parser("show", help="plot one sample: depth image beside its 3D mesh")
     p.add_argument("data", help="dataset directory")

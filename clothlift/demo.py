@@ -57,16 +57,10 @@ def simulate_cloths(count: int, seed: int = 0, config: GeneratorConfig | None = 
 def save_demo_figure(depth: np.ndarray, vertices: np.ndarray, estimate: np.ndarray, out: Path, title: str) -> Path:
     """The depth image ``(H, W)`` m with a colour bar, the simulated mesh ``(V, 3)`` m, and the estimate
     ``(V, 3)`` m as a wireframe over the grey truth (both meshes at one scale)."""
-    from estimator.evaluation.plotting import draw_mesh, mesh_limits, plt, save_figure
+    from estimator.evaluation.plotting import draw_depth, draw_mesh, mesh_limits, plt, save_figure
 
     fig = plt.figure(figsize=(14.0, 4.2))
-    ax = fig.add_subplot(1, 3, 1)
-    image = ax.imshow(depth, cmap="viridis")
-    ax.set_title("depth image (what the estimator sees)", fontsize=8)
-    ax.axis("off")
-    bar = fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
-    bar.set_label("distance from the camera (m)", fontsize=7)
-    bar.ax.tick_params(labelsize=6)
+    draw_depth(fig.add_subplot(1, 3, 1), depth, "depth image (what the estimator sees)")
     limits = mesh_limits(vertices, estimate)
     draw_mesh(fig.add_subplot(1, 3, 2, projection="3d"), vertices, None, limits, "simulated mesh")
     error_cm = 100 * float(np.linalg.norm(estimate - vertices, axis=1).mean())

@@ -44,10 +44,13 @@ def draw_mesh(ax, truth: np.ndarray, pred: np.ndarray | None, limits: np.ndarray
 
 
 def draw_depth(ax, depth: np.ndarray, title: str) -> None:
-    """Show a depth image ``(H, W)`` (m)."""
-    ax.imshow(depth, cmap="viridis")
+    """Show a depth image ``(H, W)`` (m) with a colour bar of the distance from the camera."""
+    image = ax.imshow(depth, cmap="viridis")
     ax.set_title(title, fontsize=8)
     ax.axis("off")
+    bar = ax.figure.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
+    bar.set_label("distance from the camera (m)", fontsize=7)
+    bar.ax.tick_params(labelsize=6)
 
 
 def save_figure(fig, path: Path) -> Path:
