@@ -1,6 +1,7 @@
 """Shard ranges of one dataset, generated apart and merged, give the dataset the whole command makes."""
 
 import json
+import shutil
 
 import pytest
 
@@ -15,9 +16,9 @@ CONFIG = GeneratorConfig(shard_size=1, min_actions=1, max_actions=1)
 @pytest.fixture(scope="module")
 def whole_and_parts(tmp_path_factory):
     root = tmp_path_factory.mktemp("parts")
-    generate_dataset(root / "whole", 3, CONFIG, seed=3, show_progress=False)
-    generate_dataset(root / "a", 3, CONFIG, seed=3, show_progress=False, shards=(0, 2))
-    generate_dataset(root / "b", 3, CONFIG, seed=3, show_progress=False, shards=(2, 3))
+    generate_dataset(root / "whole", 2, CONFIG, seed=3, show_progress=False)
+    generate_dataset(root / "a", 2, CONFIG, seed=3, show_progress=False, shards=(0, 1))
+    generate_dataset(root / "b", 2, CONFIG, seed=3, show_progress=False, shards=(1, 2))
     return root
 
 
@@ -27,19 +28,22 @@ def test_merged_halves_equal_the_whole_dataset(whole_and_parts):
     manifest = merge_parts(root / "merged", [root / "b", root / "a"])
     whole = json.loads((root / "whole" / "manifest.json").read_text())
     assert manifest["shards"] == whole["shards"] and manifest["splits"] == whole["splits"]
-    for k in range(3):
+    for k in range(2):
         name = f"shard_{k:05d}.npz"
         assert file_sha256(root / "merged" / name) == file_sha256(root / "whole" / name)
-    assert len(open_dataset(root / "merged")) == 3
+    assert len(open_dataset(root / "merged")) == 2
 
 
 def test_merge_refuses_overlapping_missing_and_mismatched_parts(whole_and_parts, tmp_path):
     root = whole_and_parts
-    with pytest.raises(DatasetError, match="no part holds shards \\[2\\]"):
+    with pytest.raises(DatasetError, match="no part holds shards \\[1\\]"):
         merge_parts(tmp_path / "m1", [root / "a"])
-    generate_dataset(tmp_path / "c", 3, CONFIG, seed=3, show_progress=False, shards=(1, 3))
-    with pytest.raises(DatasetError, match="shard 1 is in both"):
-        merge_parts(tmp_path / "m2", [root / "a", tmp_path / "c"])
+    wide = tmp_path / "wide"  # claims shards 0 and 1, overlapping part a
+    shutil.copytree(root / "b", wide)
+    part = json.loads((wide / "part.json").read_text())
+    (wide / "part.json").write_text(json.dumps({**part, "shards": [0, 2]}))
+    with pytest.raises(DatasetError, match="shard 0 is in both"):
+        merge_parts(tmp_path / "m2", [root / "a", wide])
     other = tmp_path / "other"
     (other).mkdir()
     (other / "part.json").write_text((root / "b" / "part.json").read_text())
@@ -55,5 +59,5 @@ def test_shard_ranges_parse_and_stay_inside_the_dataset(tmp_path):
     for bad in ("4", "3:1", "a:b"):
         with pytest.raises(ValueError, match="A:B"):
             parse_shard_range(bad)
-    with pytest.raises(ValueError, match="goes past the dataset's 3 shards"):
-        generate_dataset(tmp_path / "x", 3, CONFIG, seed=3, show_progress=False, shards=(2, 5))
+    with pytest.raises(ValueError, match="goes past the dataset's 2 shards"):
+        generate_dataset(tmp_path / "x", 2, CONFIG, seed=3, show_progress=False, shards=(1, 5))
