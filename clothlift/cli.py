@@ -29,8 +29,8 @@ def _generate(args: argparse.Namespace) -> int:
     manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=args.workers,
                                 show_progress=not args.no_progress, shards=shards)
     if shards is not None:
-        print(f"{args.out}: shards {shards[0]} to {shards[1] - 1} of {manifest['num_shards']}; join the parts with "
-              "`clothlift merge OUT PART...`")
+        print(f"{args.out}: shards {shards[0]} to {shards[1] - 1} of a {manifest['samples']}-sample dataset; join "
+              "the parts with `clothlift merge OUT PART...`")
         return 0
     splits = {k: len(v) for k, v in manifest["splits"].items()}
     print(f"{args.out}: {manifest['num_samples']} samples in {len(manifest['shards'])} shards, splits {splits}")

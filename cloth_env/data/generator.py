@@ -243,8 +243,7 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
         storage.write_manifest(out, result)
     else:
         fields.update(seed=seed, split_fractions=list(config.split_fractions))
-        parts.write_part(out, shards, len(counts), samples, fields)
-        result = parts.read_part(out)
+        result = parts.write_part(out, shards, samples, config.shard_size, fields)
     if todo and show_progress:
         tqdm.write(f"generated {sum(j[3] for j in todo)} samples in {time.time() - started:.0f} s "
                    f"({dropped} sequences cut short by an unstable simulation)")

@@ -4,7 +4,7 @@ Shard ``k`` of a dataset depends only on the seed, ``k`` and the config, so any 
 range of shards. A part directory holds its shards, the ``generation.json`` request of the full dataset and
 ``part.json``::
 
-    {"format_version": 1, "shards": [A, B], "num_shards": K, "samples": N, "fields": {manifest fields}}
+    {"format_version": 1, "shards": [A, B], "samples": N, "shard_size": S, "fields": {manifest fields}}
 
 ``fields`` are what the dataset's manifest records besides shards and splits (grid, cloth, camera,
 generator config). A part has no ``manifest.json``: it is not a dataset until merged.
@@ -18,8 +18,8 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from estimator.dataset.storage import (GENERATION_NAME, DatasetError, build_manifest, read_shard, shard_name,
-                                       write_manifest)
+from estimator.dataset.storage import (GENERATION_NAME, DatasetError, build_manifest, read_shard, shard_counts,
+                                       shard_name, write_manifest)
 from estimator.files import read_versioned_json, write_json_atomic
 
 PART_NAME = "part.json"
@@ -37,13 +37,14 @@ def parse_shard_range(text: str) -> tuple[int, int]:
     return a, b
 
 
-def write_part(directory: Path, shards: tuple[int, int], num_shards: int, samples: int,
-               fields: dict[str, Any]) -> None:
-    """Record that ``directory`` holds shards ``[A, B)`` of a dataset of ``num_shards`` shards, ``samples``
-    samples, whose manifest will carry ``fields``."""
-    write_json_atomic(Path(directory) / PART_NAME, {"format_version": PART_VERSION, "shards": list(shards),
-                                                    "num_shards": num_shards, "samples": samples,
-                                                    "fields": json.loads(json.dumps(fields))})
+def write_part(directory: Path, shards: tuple[int, int], samples: int, shard_size: int,
+               fields: dict[str, Any]) -> dict[str, Any]:
+    """Record that ``directory`` holds shards ``[A, B)`` of a dataset of ``samples`` samples in shards of
+    ``shard_size``, whose manifest will carry ``fields``; returns what ``part.json`` now holds."""
+    doc = {"format_version": PART_VERSION, "shards": list(shards), "samples": samples, "shard_size": shard_size,
+           "fields": json.loads(json.dumps(fields))}
+    write_json_atomic(Path(directory) / PART_NAME, doc)
+    return doc
 
 
 def read_part(directory: Path) -> dict[str, Any]:
@@ -72,7 +73,7 @@ def merge_parts(out: str | os.PathLike, parts: list[str | os.PathLike]) -> dict[
         if request != requests[0] or info["fields"] != infos[0]["fields"]:
             raise DatasetError(f"parts {first} and {part} come from different requests (seed or config differ); "
                                "merge only parts of the same `clothlift generate` command")
-        if (info["num_shards"], info["samples"]) != (infos[0]["num_shards"], infos[0]["samples"]):
+        if (info["samples"], info["shard_size"]) != (infos[0]["samples"], infos[0]["shard_size"]):
             raise DatasetError(f"parts {first} and {part} plan datasets of different sizes "
                                f"({infos[0]['samples']} and {info['samples']} samples)")
     owner: dict[int, Path] = {}
@@ -81,20 +82,19 @@ def merge_parts(out: str | os.PathLike, parts: list[str | os.PathLike]) -> dict[
             if k in owner:
                 raise DatasetError(f"shard {k} is in both {owner[k]} and {part}: the shard ranges overlap")
             owner[k] = part
-    num_shards, samples = infos[0]["num_shards"], infos[0]["samples"]
+    samples, counts = infos[0]["samples"], shard_counts(infos[0]["samples"], infos[0]["shard_size"])
+    num_shards = len(counts)
     missing = [k for k in range(num_shards) if k not in owner]
     if missing:
         raise DatasetError(f"no part holds shards {missing[:10]} of {num_shards}; generate them with "
                            f"--shards A:B and merge again")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    shard_size = -(-samples // num_shards)
     for k, part in sorted(owner.items()):
         source, target = part / shard_name(k), out / shard_name(k)
-        count = min(shard_size, samples - k * shard_size)
-        if len(read_shard(source)["depth"]) != count:
-            raise DatasetError(f"{source} holds another number of samples than shard {k} of {samples} should "
-                               f"({count}); regenerate that part")
+        if k >= num_shards or len(read_shard(source)["depth"]) != counts[k]:
+            raise DatasetError(f"{source} is not shard {k} of a dataset of {samples} samples in {num_shards} "
+                               "shards; regenerate that part")
         if target.exists():
             target.unlink()
         try:

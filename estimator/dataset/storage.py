@@ -144,6 +144,11 @@ def check_or_write_request(directory: Path, request: dict[str, Any]) -> None:
         path.write_text(json.dumps(request, indent=1))
 
 
+def shard_counts(samples: int, shard_size: int) -> list[int]:
+    """The sample count of every shard of a dataset of ``samples`` samples in shards of ``shard_size``."""
+    return [min(shard_size, samples - k * shard_size) for k in range(-(-samples // shard_size))]
+
+
 def pending_shards(directory: Path, samples: int, shard_size: int) -> tuple[list[int], list[tuple[int, int]]]:
     """Plan (or resume) writing ``samples`` samples in shards of ``shard_size``.
 
@@ -156,7 +161,7 @@ def pending_shards(directory: Path, samples: int, shard_size: int) -> tuple[list
     directory = Path(directory)
     for stale in directory.glob("*.tmp"):
         stale.unlink()
-    counts = [min(shard_size, samples - k * shard_size) for k in range(-(-samples // shard_size))]
+    counts = shard_counts(samples, shard_size)
     todo = []
     for k, count in enumerate(counts):
         path = directory / shard_name(k)

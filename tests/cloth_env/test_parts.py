@@ -61,3 +61,23 @@ def test_shard_ranges_parse_and_stay_inside_the_dataset(tmp_path):
             parse_shard_range(bad)
     with pytest.raises(ValueError, match="goes past the dataset's 2 shards"):
         generate_dataset(tmp_path / "x", 2, CONFIG, seed=3, show_progress=False, shards=(1, 5))
+
+
+def test_merge_plans_shards_like_generate_when_the_last_shard_is_short(tmp_path):
+    """4 samples in shards of 3 are shards of 3 and 1 (not 2 and 2); synthetic shards, no simulation."""
+    import numpy as np
+
+    from estimator.dataset import storage
+    from estimator.dataset.parts import write_part
+
+    fields = {"grid_n": 2, "seed": 0, "split_fractions": [0.8, 0.1, 0.1]}
+    for name, k, count in (("p0", 0, 3), ("p1", 1, 1)):
+        part = tmp_path / name
+        part.mkdir()
+        (part / storage.GENERATION_NAME).write_text(json.dumps({"seed": 0}))
+        storage.write_shard(part / storage.shard_name(k), {
+            "depth": np.zeros((count, 4, 4)), "vertices": np.zeros((count, 4, 3)), "action": np.zeros((count, 2, 5)),
+            "sequence": np.arange(count) + 10 * k, "step": np.zeros(count)})
+        write_part(part, (k, k + 1), samples=4, shard_size=3, fields=fields)
+    manifest = merge_parts(tmp_path / "merged", [tmp_path / "p0", tmp_path / "p1"])
+    assert [s["samples"] for s in manifest["shards"]] == [3, 1] and manifest["num_samples"] == 4
