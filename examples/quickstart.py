@@ -7,6 +7,7 @@ estimator on a depth image. Run it from anywhere once clothlift is installed (CI
 from __future__ import annotations
 
 import gymnasium
+
 import cloth_env  # noqa: F401  (registers the environments)
 from estimator import ClothStateEstimator
 from estimator.evaluation.metrics import per_vertex_error_sym

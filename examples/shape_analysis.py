@@ -27,11 +27,7 @@ import torch
 
 def references(vertices: np.ndarray, side: float) -> dict[str, dict[str, float]]:
     """Errors of the flat template and of the mean shape placed at each sample's true centroid."""
-    from estimator.evaluation.metrics import (
-        per_sample_mve,
-        per_sample_mve_sym,
-        per_sample_p2s,
-    )
+    from estimator.evaluation.metrics import per_sample_mve, per_sample_mve_sym, per_sample_p2s
     from estimator.geometry.grid import TemplateGraph
 
     n = int(round(np.sqrt(vertices.shape[1])))

@@ -182,11 +182,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     import torch
     from stable_baselines3 import SAC
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import (
-        DummyVecEnv,
-        SubprocVecEnv,
-        VecNormalize,
-    )
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     import cloth_env  # noqa: F401
     from cloth_env.envs.policies import NORMALIZE_FILE, SB3Policy, evaluate

@@ -10,8 +10,8 @@ import numpy as np
 
 from cloth_env.data.generator import GeneratorConfig, generate_dataset, generate_shard
 from cloth_env.sim.camera import DepthCamera
-from cloth_env.sim.scene import mujoco
 from cloth_env.sim.config import PRESETS, CameraConfig, ClothConfig, SceneConfig, scene_preset
+from cloth_env.sim.scene import mujoco
 from cloth_env.sim.simulator import ClothSim
 from estimator.geometry.grid import TemplateGraph
 

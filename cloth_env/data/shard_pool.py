@@ -86,8 +86,9 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
     ctx = mp.get_context("spawn")  # MuJoCo's GL contexts and torch threads do not survive a fork
     progress = ctx.Queue()
     pool_size = min(workers, len(jobs))
-    with _sigterm_as_exit():
-        with _sigint_ignored():  # the workers start with SIGINT ignored (before their initializer can ignore it)
+    with _signal_handler(signal.SIGTERM, _raise_exit):
+        # the workers start with SIGINT ignored (before their initializer can ignore it)
+        with _signal_handler(signal.SIGINT, signal.SIG_IGN):
             pool = ctx.Pool(pool_size, **worker_initargs(initializer, (*initargs, progress)))
         with pool:
             results = _collect(pool, run, jobs, progress, bar)
@@ -113,30 +114,19 @@ def _collect(pool: Any, run: Callable[[Any], Any], jobs: list[Any], progress: An
 
 
 @contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Ignore SIGINT while the block runs (processes started in it inherit that), where this is the main thread."""
+def _signal_handler(signum: int, handler: Any) -> Iterator[None]:
+    """Handle ``signum`` with ``handler`` while the block runs (processes started in it inherit an ignored
+    signal), where this is the main thread: signal handlers can only be set from there."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    previous = signal.signal(signum, handler)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.signal(signum, previous)
 
 
-@contextmanager
-def _sigterm_as_exit() -> Iterator[None]:
-    """Turn SIGTERM into `SystemExit` while the block runs, so that ``Pool.__exit__`` terminates the workers."""
-    if threading.current_thread() is not threading.main_thread():
-        yield  # signal handlers can only be set from the main thread
-        return
-
-    def _exit(signum: int, _frame: Any) -> None:
-        raise SystemExit(128 + signum)
-
-    previous = signal.signal(signal.SIGTERM, _exit)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+def _raise_exit(signum: int, _frame: Any) -> None:
+    """SIGTERM as `SystemExit`, so that ``Pool.__exit__`` terminates the workers."""
+    raise SystemExit(128 + signum)

@@ -5,14 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from cloth_env.sim.config import ClothConfig, SceneConfig
-from cloth_env.sim.scene import (
-    GRASP_SLOTS,
-    NUM_GRIPPERS,
-    PARK_Z,
-    build_model,
-    grasp_equality_name,
-    mujoco,
-)
+from cloth_env.sim.scene import GRASP_SLOTS, NUM_GRIPPERS, PARK_Z, build_model, grasp_equality_name, mujoco
 
 
 class SimulationUnstableError(RuntimeError):

@@ -18,8 +18,15 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from estimator.dataset.storage import (GENERATION_NAME, DatasetError, build_manifest, read_shard, shard_counts,
-                                       shard_name, write_manifest)
+from estimator.dataset.storage import (
+    GENERATION_NAME,
+    DatasetError,
+    build_manifest,
+    read_shard,
+    shard_counts,
+    shard_name,
+    write_manifest,
+)
 from estimator.files import read_versioned_json, write_json_atomic
 
 PART_NAME = "part.json"

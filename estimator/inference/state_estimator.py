@@ -14,13 +14,7 @@ from estimator.geometry.camera import CameraModel
 from estimator.geometry.grid import canonical_labels
 from estimator.inference.depth_input import check_depth, fill_missing
 from estimator.inference.refine import RefineConfig, refine_to_depth
-from estimator.network.checkpoint import (
-    CANONICAL,
-    check_fits,
-    checkpoint_paths,
-    label_convention,
-    load_checkpoint,
-)
+from estimator.network.checkpoint import CANONICAL, check_fits, checkpoint_paths, label_convention, load_checkpoint
 from estimator.network.config import ModelConfig
 from estimator.network.model import EstimatorModel
 
@@ -58,6 +52,8 @@ class ClothStateEstimator:
     def __init__(self, model: EstimatorModel, info: dict[str, Any] | None = None):
         self.model = model.eval()
         self.info = info or {}
+        camera = self.info.get("training", {}).get("camera")
+        self._camera = None if camera is None else CameraModel.from_dict(camera)  # parsed once, read every predict
 
     @property
     def labels(self) -> str:
@@ -120,8 +116,7 @@ class ClothStateEstimator:
     @property
     def camera(self) -> CameraModel | None:
         """The camera the checkpoint was trained on (None when it records none)."""
-        camera = self.info.get("training", {}).get("camera")
-        return None if camera is None else CameraModel.from_dict(camera)
+        return self._camera
 
     def check_fits(self, grid_n: int | None = None, image_size: tuple[int, int] | None = None,
                    cloth_side: float | None = None, camera: CameraModel | None = None,

@@ -66,7 +66,7 @@ class RunDir:
 
     def start(self, config: dict[str, Any], manifest: dict[str, Any], model: torch.nn.Module,
               optimizer: torch.optim.Optimizer, *, resume: bool, free: tuple[str, ...], defaults: dict[str, Any],
-              tensorboard: bool | None = None) -> Progress:
+              tensorboard: bool) -> Progress:
         """Create the directory, or load the interrupted run's state into ``model`` and ``optimizer``.
 
         Args:
@@ -76,7 +76,7 @@ class RunDir:
             resume: continue an existing run (a missing state starts from scratch).
             free: option names that may differ from the interrupted run.
             defaults: option defaults, standing in for options the interrupted run did not know.
-            tensorboard: log to ``tensorboard/`` (None: the config's ``tensorboard`` option).
+            tensorboard: also log to ``tensorboard/`` (when TensorBoard is installed).
         """
         self._fingerprint = data_fingerprint(manifest)
         self._config_json = json.dumps(config)
@@ -85,7 +85,7 @@ class RunDir:
             progress = self._load(config, model, optimizer, free, defaults)
         self.path.mkdir(parents=True, exist_ok=True)
         (self.path / CONFIG_NAME).write_text(json.dumps(config, indent=1))
-        if config.get("tensorboard", False) if tensorboard is None else tensorboard:
+        if tensorboard:
             self._writer = _tensorboard(self.path)
         return progress
 

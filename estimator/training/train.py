@@ -26,12 +26,7 @@ from estimator import machine
 from estimator.dataset.noise import depth_noise
 from estimator.dataset.occlusion import cutout
 from estimator.dataset.rotation import check_rotatable, rotate_quarter_turns
-from estimator.dataset.storage import (
-    ClothDataset,
-    DatasetError,
-    camera_of,
-    open_dataset,
-)
+from estimator.dataset.storage import ClothDataset, DatasetError, camera_of, open_dataset
 from estimator.evaluation.metrics import l1_loss, summary
 from estimator.geometry.grid import canonical_labels
 from estimator.inference.state_estimator import predict_batched
@@ -57,7 +52,7 @@ class TrainConfig:
     model: str = "gat"
     """``"gat"`` or ``"mlp"`` (the baseline)."""
     preset: str = "default"
-    """Model preset (`estimator.network.model.PRESETS`): ``"default"``, ``"thesis"`` or ``"tiny"``."""
+    """Model preset (`estimator.network.config.PRESETS`): ``"default"``, ``"thesis"`` or ``"tiny"``."""
     model_overrides: dict[str, Any] = field(default_factory=dict)
     """`ModelConfig` fields to change from the preset (grid, cloth and image size always come from the data)."""
     epochs: int = 20
@@ -276,7 +271,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
             val_vertices = canonical_labels(val_vertices, model.template.vertices)
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
     progress = run.start(config.to_dict(), manifest, model, optimizer, resume=config.resume,
-                         free=RESUME_FREE, defaults=_defaults())
+                         free=RESUME_FREE, defaults=_defaults(), tensorboard=config.tensorboard)
     provenance = {"data": str(Path(config.data).resolve()), "dataset_seed": manifest.get("seed"),
                   "camera": manifest.get("camera"), "labels": CANONICAL if config.canonical_labels else AS_GENERATED,
                   "train_samples": len(depth), "val_samples": len(val_depth), "epochs": config.epochs,

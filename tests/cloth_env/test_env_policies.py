@@ -6,13 +6,7 @@ import numpy as np
 import pytest
 
 from cloth_env.envs.cloth_lift import ClothLiftEnv
-from cloth_env.envs.policies import (
-    EstimatedCentrePolicy,
-    RandomPolicy,
-    TrueCentrePolicy,
-    evaluate,
-    make_policy,
-)
+from cloth_env.envs.policies import EstimatedCentrePolicy, RandomPolicy, TrueCentrePolicy, evaluate, make_policy
 
 
 def test_centre_policies_pick_the_centre_vertex(small_kwargs):

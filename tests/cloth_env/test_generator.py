@@ -10,12 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cloth_env.data.generator import (
-    GeneratorConfig,
-    generate_dataset,
-    generate_shard,
-    random_action,
-)
+from cloth_env.data.generator import GeneratorConfig, generate_dataset, generate_shard, random_action
 from cloth_env.data.stats import dataset_stats, layer_separation
 from cloth_env.sim.camera import DepthCamera
 from cloth_env.sim.simulator import ClothSim

@@ -4,12 +4,7 @@ import pytest
 import torch
 
 from estimator.inference.state_estimator import ClothStateEstimator
-from estimator.network.checkpoint import (
-    CheckpointError,
-    check_camera,
-    load_checkpoint,
-    save_checkpoint,
-)
+from estimator.network.checkpoint import CheckpointError, check_camera, load_checkpoint, save_checkpoint
 from estimator.network.config import preset_config
 from estimator.network.model import build_model
 

@@ -1,13 +1,7 @@
 import numpy as np
 import pytest
 
-from estimator.dataset.occlusion import (
-    cloth_mask,
-    cutout,
-    occlude,
-    occlusion_mask,
-    table_depth,
-)
+from estimator.dataset.occlusion import cloth_mask, cutout, occlude, occlusion_mask, table_depth
 
 
 @pytest.fixture(scope="module")
