@@ -27,7 +27,7 @@ def _generate(args: argparse.Namespace) -> int:
     config = GeneratorConfig(scene=scene, two_handed_share=args.two_handed_share, shard_size=args.shard_size)
     shards = parse_shard_range(args.shards) if args.shards else None
     manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=args.workers,
-                                show_progress=not args.no_progress, shards=shards)
+                                show_progress=not args.no_progress, shards=shards, ray_address=args.ray)
     if shards is not None:
         print(f"{args.out}: shards {shards[0]} to {shards[1] - 1} of a {manifest['samples']}-sample dataset; join "
               "the parts with `clothlift merge OUT PART...`")
@@ -108,6 +108,7 @@ benchmarks of this machine (each result also records the machine it ran on):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from cloth_env.data.ray_pool import add_ray_option
     from estimator.cli import HelpFormatter, add_debug_option
 
     parser = argparse.ArgumentParser(prog="clothlift", description=__doc__.splitlines()[0],
@@ -129,6 +130,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shards", metavar="A:B",
                    help="write only shards A to B-1 of the dataset the full command makes, as a part for "
                         "`clothlift merge` [default: all shards]")
+    add_ray_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_generate)
 

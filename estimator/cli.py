@@ -62,7 +62,8 @@ def expected_error(err: BaseException) -> bool:
     if isinstance(err, (FileNotFoundError, FileExistsError, IsADirectoryError, NotADirectoryError, PermissionError)):
         return True
     for module, name in (("estimator.dataset.storage", "DatasetError"), ("estimator.network.checkpoint",
-                         "CheckpointError"), ("cloth_env.sim.gl_backend", "RenderBackendError")):
+                         "CheckpointError"), ("cloth_env.sim.gl_backend", "RenderBackendError"),
+                         ("cloth_env.data.ray_pool", "RayUnavailableError")):
         loaded = sys.modules.get(module)  # not imported: err cannot be one of its errors (and torch stays unloaded)
         if loaded is not None and isinstance(err, getattr(loaded, name)):
             return True

@@ -81,17 +81,40 @@ def bench_generation(samples: int = 16, seed: int = 0, config: GeneratorConfig |
 
 def bench_workers(samples: int, workers: tuple[int, ...] = (1, 2), seed: int = 0) -> dict[str, float]:
     """Generation throughput (samples/s, all workers together) of `generate_dataset` at each worker count,
-    in one run on this machine, and each count's speed-up over the first: how generation scales here."""
+    in one run on this machine, and each count's speed-up over the first: how generation scales here.
+
+    Where Ray is installed, also the throughput of the same dataset as Ray tasks on a local Ray instance of
+    the largest worker count, and its ratio to the process pool's. The instance is started before the clock
+    starts (``ray_startup_s`` is its start-up time, paid once a run and not at all on a running cluster).
+    """
     result: dict[str, float] = {}
-    for count in workers:
+
+    def timed(count: int, ray_address: str | None = None) -> float:
         with tempfile.TemporaryDirectory() as out:
             start = time.perf_counter()
             generate_dataset(out, samples, GeneratorConfig(shard_size=max(1, samples // count)), seed=seed,
-                             workers=count, show_progress=False)
-            result[f"generate_samples_per_s_{count}_workers"] = samples / (time.perf_counter() - start)
+                             workers=count, show_progress=False, ray_address=ray_address)
+            return samples / (time.perf_counter() - start)
+
+    for count in workers:
+        result[f"generate_samples_per_s_{count}_workers"] = timed(count)
     for count in workers[1:]:
         result[f"generate_speedup_{count}_over_{workers[0]}_workers"] = (
             result[f"generate_samples_per_s_{count}_workers"] / result[f"generate_samples_per_s_{workers[0]}_workers"])
+    try:
+        import ray
+    except ImportError:
+        return result
+    from cloth_env.data.ray_pool import connect
+
+    count, start = workers[-1], time.perf_counter()
+    connect("local", count)
+    result["ray_startup_s"] = time.perf_counter() - start
+    try:
+        result[f"generate_samples_per_s_{count}_workers_ray"] = rate = timed(count, "local")
+    finally:
+        ray.shutdown()
+    result[f"generate_ray_over_pool_{count}_workers"] = rate / result[f"generate_samples_per_s_{count}_workers"]
     return result
 
 

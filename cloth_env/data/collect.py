@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from cloth_env.data.shard_pool import run_shards
+from cloth_env.data.ray_pool import require_ray, run_shard_jobs
+from cloth_env.data.shard_pool import ShardJob
 from estimator.dataset import storage
 
 EPISODES_PER_SHARD = 1000
@@ -121,16 +122,13 @@ def _init_worker(env_id: str, env_kwargs: dict[str, Any], policy: str, seed: int
     _worker.update(env=env, policy=pol, progress=progress)
 
 
-def _run_shard(job: tuple[Path, int, int, int]) -> int:
-    out, seed, shard, count = job
-    arrays = collect_shard(_worker["env"], _worker["policy"], seed, shard, count, _worker["progress"])
-    storage.write_shard(out / storage.shard_name(shard), arrays)
-    return shard
+def _run_shard(job: ShardJob) -> dict[str, np.ndarray]:
+    return collect_shard(_worker["env"], _worker["policy"], job.seed, job.shard, job.count, _worker["progress"])
 
 
 def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_id: str = "ClothLift-v0",
                     env_kwargs: dict[str, Any] | None = None, seed: int = 0, shard_size: int = 50,
-                    workers: int = 1, show_progress: bool = True) -> dict[str, Any]:
+                    workers: int = 1, show_progress: bool = True, ray_address: str | None = None) -> dict[str, Any]:
     """Collect (or finish collecting) ``samples`` samples of ``policy`` in ``env_id`` into ``out``.
 
     Args:
@@ -143,6 +141,8 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
         seed: collection seed (episode seeds and splits derive from it).
         shard_size: samples per shard file.
         workers: parallel environment processes (the data does not depend on it).
+        ray_address: run the shards as Ray tasks (`cloth_env.data.ray_pool`): ``"local"`` starts a local Ray
+            instance of ``workers`` CPUs, another value joins that cluster; None: local processes.
 
     Returns:
         The manifest.
@@ -151,15 +151,21 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
         raise ValueError("samples, workers and shard_size must be at least 1")
     env_kwargs = json.loads(json.dumps(dict(env_kwargs or {}), default=_jsonable))
     env_kwargs.setdefault("obs_mode", default_obs_mode(policy))
+    if ray_address is not None:
+        require_ray()  # before anything is written or shown
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     request = {"seed": seed, "env": env_id, "env_kwargs": env_kwargs, "policy": str(policy), "shard_size": shard_size}
     storage.check_or_write_request(out, request)
     counts, pending = storage.pending_shards(out, samples, shard_size)
-    todo = [(out, seed, k, count) for k, count in pending]
-    bar = tqdm(total=samples, initial=samples - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
+    todo = [ShardJob(seed, k, count) for k, count in pending]
+    bar = tqdm(total=samples, initial=samples - sum(j.count for j in todo), unit="sample", disable=not show_progress,
                desc="collect")
-    if todo and workers == 1:
+
+    def write(job: ShardJob, arrays: dict[str, np.ndarray]) -> None:
+        storage.write_shard(out / storage.shard_name(job.shard), arrays)
+
+    if todo and workers == 1 and ray_address is None:
         env, pol = _make(env_id, env_kwargs, policy, seed)
 
         class _Bar:
@@ -167,12 +173,13 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
         _worker.update(env=env, policy=pol, progress=_Bar())
         try:
             for job in todo:
-                _run_shard(job)
+                write(job, _run_shard(job))
         finally:
             _worker.clear()
             env.close()
     else:
-        run_shards(todo, _run_shard, workers, _init_worker, (env_id, env_kwargs, policy, seed), bar)
+        run_shard_jobs(todo, _run_shard, workers, _init_worker, (env_id, env_kwargs, policy, seed), bar, write,
+                       ray_address)
     bar.close()
     camera, cloth = _describe(env_id, env_kwargs)
     generator = {"env": env_id, "env_kwargs": env_kwargs, "policy": str(policy),
@@ -192,7 +199,8 @@ def _collect(args: argparse.Namespace) -> int:
     if args.obs_mode:
         env_kwargs["obs_mode"] = args.obs_mode
     manifest = collect_dataset(args.out, args.samples, args.policy, args.env, env_kwargs, seed=args.seed,
-                               shard_size=args.shard_size, workers=args.workers, show_progress=not args.no_progress)
+                               shard_size=args.shard_size, workers=args.workers, show_progress=not args.no_progress,
+                               ray_address=args.ray)
     splits = {k: len(v) for k, v in manifest["splits"].items()}
     print(f"{args.out}: {manifest['num_samples']} samples in {len(manifest['shards'])} shards, splits {splits}")
     return 0
@@ -200,6 +208,7 @@ def _collect(args: argparse.Namespace) -> int:
 
 def add_collect_subcommand(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``collect`` to a ``clothlift`` subparsers object; returns its parser."""
+    from cloth_env.data.ray_pool import add_ray_option
     from estimator.cli import HelpFormatter
 
     def json_object(text: str) -> str:  # checked here, so a typo is a usage error, not a traceback
@@ -226,6 +235,7 @@ def add_collect_subcommand(subparsers: Any) -> argparse.ArgumentParser:
                    help='JSON keyword arguments of gymnasium.make, e.g. \'{"height_cap": 0.4}\' [default: none]')
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
     p.add_argument("--workers", type=int, default=1, help="parallel environment processes (data does not depend on it)")
+    add_ray_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_collect)
     return p

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from cloth_env.data.shard_pool import run_shards
+from cloth_env.data.ray_pool import require_ray, run_shard_jobs
+from cloth_env.data.shard_pool import ShardJob
 from cloth_env.sim.camera import DepthCamera, camera_model
 from cloth_env.sim.config import SceneConfig
 from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
@@ -184,17 +185,14 @@ def _init_worker(config: GeneratorConfig, progress: Any) -> None:
     _worker.update(sim=sim, camera=DepthCamera(sim.model, config.scene.camera), config=config, progress=progress)
 
 
-def _run_shard(job: tuple[Path, int, int, int]) -> tuple[int, int]:
-    out, seed, shard, count = job
-    arrays, dropped = generate_shard(_worker["sim"], _worker["camera"], _worker["config"], seed, shard, count,
-                                     _worker["progress"])
-    storage.write_shard(out / storage.shard_name(shard), arrays)
-    return shard, dropped
+def _run_shard(job: ShardJob) -> tuple[dict[str, np.ndarray], int]:
+    return generate_shard(_worker["sim"], _worker["camera"], _worker["config"], job.seed, job.shard, job.count,
+                          _worker["progress"])
 
 
 def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | None = None, seed: int = 0,
-                     workers: int = 1, show_progress: bool = True, shards: tuple[int, int] | None = None
-                     ) -> dict[str, Any]:
+                     workers: int = 1, show_progress: bool = True, shards: tuple[int, int] | None = None,
+                     ray_address: str | None = None) -> dict[str, Any]:
     """Generate (or finish generating) a dataset of ``samples`` samples in ``out``.
 
     Shards already on disk are verified and kept, so the same call after an interruption completes the
@@ -209,6 +207,8 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
         show_progress: a progress bar on stderr.
         shards: ``(A, B)``: write only shards A to B-1 of the dataset the full call would make, as a part
             (`estimator.dataset.parts`) for `merge_parts` to join; None: the whole dataset.
+        ray_address: run the shards as Ray tasks (`cloth_env.data.ray_pool`): ``"local"`` starts a local Ray
+            instance of ``workers`` CPUs, another value joins that cluster; None: a local process pool.
 
     Returns:
         The manifest; for a part, its ``part.json`` content.
@@ -216,6 +216,8 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
     config = config or GeneratorConfig()
     if samples < 1 or workers < 1:
         raise ValueError("samples and workers must be at least 1")
+    if ray_address is not None:
+        require_ray()  # before anything is written or shown
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     config_dict = asdict(config)
@@ -226,13 +228,19 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
             raise ValueError(f"shard range {shards[0]}:{shards[1]} goes past the dataset's {len(counts)} shards "
                              f"({samples} samples in shards of {config.shard_size})")
         pending = [(k, count) for k, count in pending if shards[0] <= k < shards[1]]
-    todo = [(out, seed, k, count) for k, count in pending]
+    todo = [ShardJob(seed, k, count) for k, count in pending]
     started = time.time()
     total = samples if shards is None else sum(counts[shards[0]:shards[1]])
-    bar = tqdm(total=total, initial=total - sum(j[3] for j in todo), unit="sample", disable=not show_progress,
+    bar = tqdm(total=total, initial=total - sum(j.count for j in todo), unit="sample", disable=not show_progress,
                desc="generate", smoothing=0.1)
-    results = run_shards(todo, _run_shard, workers, _init_worker, (config,), bar)
-    dropped = sum(lost for _, lost in results)
+    dropped = 0
+
+    def write(job: ShardJob, result: tuple[dict[str, np.ndarray], int]) -> None:
+        nonlocal dropped
+        storage.write_shard(out / storage.shard_name(job.shard), result[0])
+        dropped += result[1]
+
+    run_shard_jobs(todo, _run_shard, workers, _init_worker, (config,), bar, write, ray_address)
     bar.close()
     fields = dict(grid_n=config.scene.cloth.grid_n, cloth_side=config.scene.cloth.side,
                   cloth_radius=config.scene.cloth.radius, camera=camera_model(config.scene.camera).to_dict(),
@@ -245,6 +253,6 @@ def generate_dataset(out: str | Path, samples: int, config: GeneratorConfig | No
         fields.update(seed=seed, split_fractions=list(config.split_fractions))
         result = parts.write_part(out, shards, samples, config.shard_size, fields)
     if todo and show_progress:
-        tqdm.write(f"generated {sum(j[3] for j in todo)} samples in {time.time() - started:.0f} s "
+        tqdm.write(f"generated {sum(j.count for j in todo)} samples in {time.time() - started:.0f} s "
                    f"({dropped} sequences cut short by an unstable simulation)")
     return result

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import functools
 import multiprocessing as mp
 import os
 import queue
@@ -12,7 +13,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, NamedTuple
 
 from tqdm import tqdm
 
@@ -64,12 +65,23 @@ def worker_initargs(initializer: Callable[..., None] | None = None, initargs: tu
     return {"initializer": _init_worker, "initargs": (os.getpid(), initializer, *initargs)}
 
 
-def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initializer: Callable[..., None],
-               initargs: tuple, bar: tqdm) -> list[Any]:
-    """Run ``run(job)`` for every job in ``min(workers, len(jobs))`` spawned processes.
+class ShardJob(NamedTuple):
+    """One shard to make: its ``count`` samples depend only on ``seed`` and ``shard`` (and the config)."""
+
+    seed: int
+    shard: int
+    count: int
+
+
+def run_shards(jobs: list[ShardJob], run: Callable[[ShardJob], Any], workers: int, initializer: Callable[..., None],
+               initargs: tuple, bar: tqdm, on_result: Callable[[ShardJob, Any], None]) -> None:
+    """Run ``run(job)`` for every job in ``min(workers, len(jobs))`` spawned processes
+    (`cloth_env.data.ray_pool.run_shards_on_ray` runs them on Ray instead).
 
     Each process first calls ``initializer(*initargs, progress)``, where ``progress`` is a queue on which
-    workers put a number of finished samples; the bar advances by them while the shards run.
+    workers put a number of finished samples; the bar advances by them while the shards run. Here, in this
+    process, ``on_result(job, result)`` receives each job's result as it finishes (in completion order): the
+    caller writes the shard there, so that shards are written by one process only, whatever runs them.
 
     A SIGTERM to this process stops the workers too (they would otherwise finish their current shard, a
     minute or more of CPU, after the parent is gone), and so does a SIGKILL: each worker watches this
@@ -78,11 +90,10 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
     here, which terminates the pool, and no traceback from each worker. Shards already written stay (they
     are written atomically), so the same call resumes.
 
-    Returns:
-        The jobs' results, in completion order. A worker's exception is raised here.
+    A worker's exception is raised here.
     """
     if not jobs:
-        return []
+        return
     ctx = mp.get_context("spawn")  # MuJoCo's GL contexts and torch threads do not survive a fork
     progress = ctx.Queue()
     pool_size = min(workers, len(jobs))
@@ -91,26 +102,31 @@ def run_shards(jobs: list[Any], run: Callable[[Any], Any], workers: int, initial
         with _signal_handler(signal.SIGINT, signal.SIG_IGN):
             pool = ctx.Pool(pool_size, **worker_initargs(initializer, (*initargs, progress)))
         with pool:
-            results = _collect(pool, run, jobs, progress, bar)
+            _collect(pool, run, jobs, progress, bar, on_result)
     while not progress.empty():
         bar.update(progress.get())
-    return results
 
 
-def _collect(pool: Any, run: Callable[[Any], Any], jobs: list[Any], progress: Any, bar: tqdm) -> list[Any]:
-    results = []
-    pending = pool.imap_unordered(run, jobs)
-    while len(results) < len(jobs):
+def _run_indexed(run: Callable[[ShardJob], Any], indexed: tuple[int, ShardJob]) -> tuple[int, Any]:
+    return indexed[0], run(indexed[1])
+
+
+def _collect(pool: Any, run: Callable[[ShardJob], Any], jobs: list[ShardJob], progress: Any, bar: tqdm,
+             on_result: Callable[[ShardJob, Any], None]) -> None:
+    done = 0
+    pending = pool.imap_unordered(functools.partial(_run_indexed, run), enumerate(jobs))
+    while done < len(jobs):
         try:
             while True:
                 bar.update(progress.get(timeout=0.2))
         except queue.Empty:
             pass
         try:
-            results.append(pending.next(timeout=0.01))
+            index, result = pending.next(timeout=0.01)
         except mp.TimeoutError:
             continue
-    return results
+        on_result(jobs[index], result)
+        done += 1
 
 
 @contextmanager

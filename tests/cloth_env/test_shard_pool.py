@@ -19,17 +19,18 @@ DRIVER = textwrap.dedent("""
     import os, sys, time
     from pathlib import Path
     from tqdm import tqdm
-    from cloth_env.data.shard_pool import run_shards
+    from cloth_env.data.shard_pool import ShardJob, run_shards
 
     def init(pid_dir, progress):
         Path(pid_dir, str(os.getpid())).write_text("")
 
-    def slow_job(seconds):
-        time.sleep(seconds)  # a shard that takes far longer than the test
-        return seconds
+    def slow_job(job):
+        time.sleep(job.count)  # a shard that takes far longer than the test
+        return job.count
 
     if __name__ == "__main__":
-        run_shards([60, 60], slow_job, 2, init, (sys.argv[1],), tqdm(disable=True))
+        jobs = [ShardJob(0, k, 60) for k in range(2)]
+        run_shards(jobs, slow_job, 2, init, (sys.argv[1],), tqdm(disable=True), lambda job, result: None)
 """)
 
 
