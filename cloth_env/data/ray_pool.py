@@ -13,8 +13,9 @@ never doubled. An exception raised by the job itself is not retried: it is raise
 driver resumes like a local run: the same command finds the shards already written and runs the rest.
 
 Each Ray worker process initializes once per configuration (a simulator or an environment) and reuses it
-for every shard it runs. Every node needs clothlift installed (the same version as the driver);
-``MUJOCO_GL`` is passed on to the workers.
+for every shard it runs. Every node needs clothlift installed (the same version as the driver); on a
+cluster, ``MUJOCO_GL`` is passed on to the workers (a local instance's workers inherit this process's
+environment).
 """
 
 from __future__ import annotations
@@ -62,14 +63,13 @@ def connect(address: str, workers: int) -> bool:
     ray = require_ray()
     if ray.is_initialized():
         return False
-    runtime_env = {"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}}
-    options: dict[str, Any] = dict(runtime_env=runtime_env, logging_level=logging.WARNING, log_to_driver=False,
-                                   configure_logging=True)
-    if address == "local":
+    options: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
+    if address == "local":  # the workers inherit this process's environment
         ray.init(num_cpus=workers, include_dashboard=False, **options)
     else:
+        runtime_env = {"env_vars": {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}}
         try:
-            ray.init(address=address, **options)
+            ray.init(address=address, runtime_env=runtime_env, **options)
         except (ConnectionError, RuntimeError, TimeoutError) as err:
             raise RayUnavailableError(f"cannot join the Ray cluster at {address!r} ({err}); start one with "
                                       "`ray start --head`, or pass --ray without an address for a local "
