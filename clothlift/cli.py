@@ -46,6 +46,33 @@ def _merge(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compact(args: argparse.Namespace) -> int:
+    from estimator.dataset.states import compact_dataset
+
+    index = compact_dataset(args.data, args.out)
+    print(f"{args.out}: {index['num_states']} states in {len(index['shards'])} shards")
+    return 0
+
+
+def _render(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from cloth_env.data.views import ViewConfig, render_views
+    from estimator.dataset.states import read_states_index
+
+    camera = None
+    if args.image_size:
+        from cloth_env.data.generator import generator_from_dict
+
+        scene = generator_from_dict(read_states_index(args.store)["generator"]).scene
+        camera = dataclasses.replace(scene.camera, width=args.image_size, height=args.image_size)
+    config = ViewConfig(views=args.views, mirror_prob=args.mirror_prob, max_shift=args.max_shift, seed=args.seed)
+    manifest = render_views(args.store, args.out, config, camera, show_progress=not args.no_progress)
+    print(f"{args.out}: {manifest['num_samples']} samples ({manifest['num_states']} states x "
+          f"{manifest['views_per_state']} views) in {len(manifest['shards'])} shards")
+    return 0
+
+
 def _show(args: argparse.Namespace) -> int:
     from cloth_env.data.figures import save_sample_figure
     from estimator.dataset.storage import open_dataset
@@ -138,6 +165,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("out", help="dataset directory to write")
     p.add_argument("parts", nargs="+", help="part directories (together they must hold every shard once)")
     p.set_defaults(func=_merge)
+
+    p = sub.add_parser("compact", help="add the whole shards of a generated dataset to a state store (vertex "
+                                       "states at 0.1 mm, no images: small enough to commit)")
+    p.add_argument("data", help="a `clothlift generate` directory (may still be generating)")
+    p.add_argument("out", help="the state store directory (created, or grown by the shards it lacks)")
+    p.set_defaults(func=_compact)
+
+    p = sub.add_parser("render", help="render a state store into a dataset, several views (turned, mirrored, "
+                                      "moved) a state")
+    p.add_argument("store", help="a state store directory (`clothlift compact`)")
+    p.add_argument("--out", required=True, help="dataset directory to write (rerun the same command to resume)")
+    p.add_argument("--views", type=int, default=8, help="views per state (view 0 is the state as simulated)")
+    p.add_argument("--mirror-prob", type=float, default=0.5, help="probability that a further view is mirrored")
+    p.add_argument("--max-shift", type=float, default=0.1, help="largest move of a view along each table axis (m)")
+    p.add_argument("--image-size", type=int, help="depth image side in pixels [default: the store's camera]")
+    p.add_argument("--seed", type=int, default=0, help="seed of the view draws")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_render)
 
     p = sub.add_parser("show", help="plot one sample: depth image beside its 3D mesh")
     p.add_argument("data", help="dataset directory")

@@ -59,7 +59,8 @@ def test_no_two_modules_import_each_other():
     assert mutual == []
 
 
-@pytest.mark.parametrize("module", ["estimator.dataset", "estimator.geometry.camera", "estimator.geometry.grid"])
+@pytest.mark.parametrize("module", ["estimator.dataset", "estimator.dataset.states", "estimator.geometry.camera",
+                                    "estimator.geometry.grid"])
 def test_numpy_only_modules_do_not_load_torch(module):
     import subprocess
     import sys

@@ -19,7 +19,7 @@ from tqdm import tqdm
 from cloth_env.data.ray_pool import require_ray, run_shard_jobs
 from cloth_env.data.shard_pool import ShardJob
 from cloth_env.sim.camera import DepthCamera, camera_model
-from cloth_env.sim.config import SceneConfig
+from cloth_env.sim.config import SceneConfig, scene_from_dict, tuples_from_lists
 from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
 from estimator.dataset import parts, storage
 from estimator.geometry.camera import CameraModel
@@ -82,6 +82,14 @@ class GeneratorConfig:
             raise ValueError("max_settled_stretch must be at least 1 (the rest length)")
         if self.shard_size < 1 or abs(sum(self.split_fractions) - 1.0) > 1e-6:
             raise ValueError("shard_size must be >= 1 and split_fractions must sum to 1")
+
+
+def generator_from_dict(d: dict[str, Any]) -> GeneratorConfig:
+    """A `GeneratorConfig` from its ``dataclasses.asdict`` / JSON form (the ``scene`` key optional)."""
+    fields = tuples_from_lists({k: v for k, v in d.items() if k != "scene"})
+    if "scene" in d:
+        fields["scene"] = scene_from_dict(d["scene"])
+    return GeneratorConfig(**fields)
 
 
 def random_action(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generator) -> np.ndarray:

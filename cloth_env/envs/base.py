@@ -28,11 +28,11 @@ from typing import Any, Iterator
 import gymnasium as gym
 import numpy as np
 
-from cloth_env.data.generator import GeneratorConfig
+from cloth_env.data.generator import GeneratorConfig, generator_from_dict
 from cloth_env.envs.estimator_adapter import EstimatorAdapter
 from cloth_env.envs.start_states import StartStates
 from cloth_env.sim.camera import DepthCamera, camera_model
-from cloth_env.sim.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.sim.config import SceneConfig, scene_from_dict
 from cloth_env.sim.simulator import ClothSim
 
 OBS_MODES = ("mesh_estimated", "mesh_true", "depth")
@@ -126,7 +126,7 @@ class ClothEnv(gym.Env):
         if isinstance(scene, dict):
             scene = scene_from_dict(scene)
         if isinstance(start_generator, dict):
-            start_generator = GeneratorConfig(**_tuples({k: v for k, v in start_generator.items() if k != "scene"}))
+            start_generator = generator_from_dict({k: v for k, v in start_generator.items() if k != "scene"})
         self.scene = scene or SceneConfig()
         cloth, cam = self.scene.cloth, self.scene.camera
         self.sim = ClothSim(self.scene)
@@ -246,19 +246,6 @@ class ClothEnv(gym.Env):
             yield
         finally:
             self.timings[key] += time.perf_counter() - start
-
-
-def _tuples(d: dict[str, Any]) -> dict[str, Any]:
-    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-
-
-def scene_from_dict(d: dict[str, Any]) -> SceneConfig:
-    """A `SceneConfig` from its ``dataclasses.asdict`` / JSON form (``{"cloth": {...}, "camera": {...}}``)."""
-    unknown = sorted(set(d) - {"cloth", "camera"})
-    if unknown:
-        raise ValueError(f"scene has unknown keys {unknown}; valid keys are ['camera', 'cloth']")
-    return SceneConfig(cloth=ClothConfig(**_tuples(d.get("cloth", {}))),
-                       camera=CameraConfig(**_tuples(d.get("camera", {}))))
 
 
 def rotate_about_centroid(vertices: np.ndarray, yaw: float) -> np.ndarray:

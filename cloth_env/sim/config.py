@@ -7,6 +7,7 @@ z up, and the flat cloth centred at the origin.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass(frozen=True)
@@ -145,3 +146,17 @@ def scene_preset(name: str = "default") -> SceneConfig:
         return SceneConfig(cloth=ClothConfig(grid_n=51, timestep=0.0025, edge_solref=(0.005, 1.0)),
                            camera=CameraConfig(width=1080, height=1080))
     raise ValueError(f"unknown preset {name!r}; valid presets are {PRESETS}")
+
+
+def tuples_from_lists(d: dict[str, Any]) -> dict[str, Any]:
+    """``d`` with its list values as tuples (a dataclass's JSON form back to its field types)."""
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+
+
+def scene_from_dict(d: dict[str, Any]) -> SceneConfig:
+    """A `SceneConfig` from its ``dataclasses.asdict`` / JSON form (``{"cloth": {...}, "camera": {...}}``)."""
+    unknown = sorted(set(d) - {"cloth", "camera"})
+    if unknown:
+        raise ValueError(f"scene has unknown keys {unknown}; valid keys are ['camera', 'cloth']")
+    return SceneConfig(cloth=ClothConfig(**tuples_from_lists(d.get("cloth", {}))),
+                       camera=CameraConfig(**tuples_from_lists(d.get("camera", {}))))

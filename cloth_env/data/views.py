@@ -1,0 +1,150 @@
+"""Render a state store (`estimator.dataset.states`) into an ordinary dataset, several views a state.
+
+A settled cloth moved on the table, turned about the vertical axis or mirrored is another settled cloth
+(an isometry: every edge keeps its length, the vertex labels stay), and rendering it costs milliseconds
+against the seconds its simulation took. View 0 of a state is the state as simulated; view ``v > 0``
+turns it by a uniform yaw about its centroid, mirrors it (``x -> -x`` about the centroid) with
+probability ``mirror_prob`` and moves it by up to ``max_shift`` along each table axis, redrawn until the
+whole cloth is in the camera's view. The label is the moved state itself and the depth its render: image
+and label agree exactly (no settling, so nothing moves between them).
+
+Every view of state ``i`` is seeded from ``(seed, sequence, step)`` of the state, so a view depends only
+on its state and the `ViewConfig`. The views of a state share its sequence id, so they fall into its
+split. The dataset's manifest records ``num_states`` and ``views_per_state``; samples are state-major.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from cloth_env.data.generator import generator_from_dict
+from cloth_env.sim.camera import DepthCamera, camera_model
+from cloth_env.sim.config import CameraConfig
+from cloth_env.sim.simulator import ClothSim
+from estimator.dataset import storage
+from estimator.dataset.states import open_states, read_states_index
+
+
+@dataclass(frozen=True)
+class ViewConfig:
+    """How the views of a state are drawn (lengths in metres)."""
+
+    views: int = 8
+    """Views per state (view 0 is the state as simulated)."""
+    mirror_prob: float = 0.5
+    """Probability that a view ``v > 0`` is mirrored."""
+    max_shift: float = 0.1
+    """Largest move of a view along each table axis."""
+    redraws: int = 20
+    """Draws of a view until the cloth lies wholly in the image (then view 0 is used)."""
+    seed: int = 0
+    """Seed of the view draws."""
+
+    def __post_init__(self) -> None:
+        if self.views < 1 or not 0.0 <= self.mirror_prob <= 1.0 or self.max_shift < 0:
+            raise ValueError("need views >= 1, 0 <= mirror_prob <= 1 and max_shift >= 0")
+
+
+def view_of(vertices: np.ndarray, yaw: float, mirror: bool, shift: tuple[float, float]) -> np.ndarray:
+    """``(V, 3)`` metres moved as one view: mirrored (x about the centroid), turned by ``yaw`` (radians)
+    about the vertical axis through the xy centroid, then moved by ``shift`` on the table."""
+    v = np.asarray(vertices, dtype=np.float64).copy()
+    centre = v[:, :2].mean(axis=0)
+    xy = v[:, :2] - centre
+    if mirror:
+        xy[:, 0] = -xy[:, 0]
+    c, s = np.cos(yaw), np.sin(yaw)
+    v[:, :2] = xy @ np.array([[c, s], [-s, c]]) + centre + np.asarray(shift)
+    return v.astype(np.float32)
+
+
+def draw_views(vertices: np.ndarray, config: ViewConfig, rng: np.random.Generator, in_view: Any) -> np.ndarray:
+    """``(views, V, 3)``: view 0 the state, the others drawn (see the module docstring); ``in_view(v)``
+    says whether a ``(V, 3)`` state lies wholly in the image."""
+    out = [np.asarray(vertices, np.float32)]
+    for _ in range(config.views - 1):
+        view = out[0]
+        for _ in range(config.redraws):
+            candidate = view_of(out[0], rng.uniform(0, 2 * np.pi), bool(rng.random() < config.mirror_prob),
+                                tuple(rng.uniform(-config.max_shift, config.max_shift, 2)))
+            if in_view(candidate):
+                view = candidate
+                break
+        out.append(view)
+    return np.stack(out)
+
+
+def views_key(store: str | os.PathLike, config: ViewConfig, camera: CameraConfig | None) -> str:
+    """A short hash of a store's index, the view config and the camera: the cache directory's name."""
+    text = json.dumps([read_states_index(Path(store)), asdict(config), None if camera is None else asdict(camera)],
+                      sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def render_views(store: str | os.PathLike, out: str | os.PathLike, config: ViewConfig | None = None,
+                 camera: CameraConfig | None = None, show_progress: bool = True) -> dict[str, Any]:
+    """Render every state of ``store`` as ``config.views`` views into the dataset ``out`` (resumable by shard).
+
+    Args:
+        store: a state store directory.
+        out: the dataset directory to write (`estimator.dataset.storage` format, one shard per store shard).
+        config: the views (defaults if None).
+        camera: the depth camera; None: the one of the store's generator config.
+
+    Returns:
+        The dataset's manifest.
+    """
+    config = config or ViewConfig()
+    states = open_states(store)
+    generator = generator_from_dict(states.index["generator"])
+    scene = generator.scene if camera is None else replace(generator.scene, camera=camera)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    storage.check_or_write_request(out, {"states": read_states_index(Path(store)), "views": asdict(config),
+                                         "camera": asdict(scene.camera)})
+    sim = ClothSim(scene)
+    depth_camera = DepthCamera(sim.model, scene.camera)
+    pinhole = depth_camera.pinhole
+    names = []
+    shards = sorted(set(states.shard.tolist()))
+    bar = tqdm(total=len(states) * config.views, unit="view", disable=not show_progress, desc="render")
+    for k in shards:
+        name = storage.shard_name(k)
+        names.append(name)
+        rows = np.flatnonzero(states.shard == k)
+        if (out / name).exists():
+            try:
+                if len(storage.read_shard(out / name)["depth"]) == len(rows) * config.views:
+                    bar.update(len(rows) * config.views)
+                    continue
+            except storage.DatasetError:
+                pass
+        arrays: dict[str, list] = {key: [] for key in storage.SHARD_KEYS}
+        for i in rows:
+            rng = np.random.default_rng([config.seed, int(states.sequence[i]), int(states.step[i])])
+            for view in draw_views(states.vertices[i], config, rng, pinhole.in_view):
+                sim.set_state(view)
+                for key, value in (("depth", depth_camera.render(sim.data)), ("vertices", view),
+                                   ("action", states.action[i]), ("sequence", states.sequence[i]),
+                                   ("step", states.step[i])):
+                    arrays[key].append(value)
+                bar.update(1)
+        storage.write_shard(out / name, {key: np.stack(value) for key, value in arrays.items()})
+    bar.close()
+    depth_camera.close()
+    cloth = scene.cloth
+    manifest = storage.build_manifest(out, names, states.index["seed"], generator.split_fractions,
+                                      grid_n=cloth.grid_n, cloth_side=cloth.side, cloth_radius=cloth.radius,
+                                      camera=camera_model(scene.camera).to_dict(), generator=states.index["generator"],
+                                      source="clothlift render", num_states=len(states),
+                                      views_per_state=config.views, views=asdict(config))
+    storage.write_manifest(out, manifest)
+    return manifest

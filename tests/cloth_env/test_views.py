@@ -1,0 +1,97 @@
+"""State stores: a generated dataset compacts to 0.1 mm states that only grow, renders back into views
+whose view 0 is the generated sample, and the committed store re-simulates from its seed."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cloth_env.data.generator import GeneratorConfig, generate_dataset, generate_shard, generator_from_dict
+from cloth_env.data.views import ViewConfig, render_views, view_of
+from cloth_env.sim.camera import DepthCamera
+from cloth_env.sim.simulator import ClothSim
+from estimator.dataset import DatasetError, open_dataset
+from estimator.dataset.states import QUANTUM, compact_dataset, open_states, read_states_index
+from estimator.geometry.grid import TemplateGraph
+
+CONFIG = GeneratorConfig(shard_size=1, min_actions=1, max_actions=2)
+COMMITTED_STORE = Path(__file__).resolve().parents[2] / "datasets" / "crumpled"
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    root = tmp_path_factory.mktemp("states")
+    generate_dataset(root / "data", 2, CONFIG, seed=5, show_progress=False)
+    return root
+
+
+def test_a_dataset_compacts_to_quantised_states_and_the_store_only_grows(generated, tmp_path):
+    data = open_dataset(generated / "data")
+    index = compact_dataset(generated / "data", tmp_path / "store")
+    assert index["num_states"] == 2 and [e["index"] for e in index["shards"]] == [0, 1]
+    states = open_states(tmp_path / "store")
+    truth = np.stack([data[i].vertices for i in range(2)])
+    assert np.abs(states.vertices - truth).max() <= QUANTUM / 2 + 1e-6
+    assert [states.split_of(i) for i in range(2)] == [_split(data, i) for i in range(2)]
+    before = {e["file"]: e["sha256"] for e in index["shards"]}
+    again = compact_dataset(generated / "data", tmp_path / "store")  # nothing new: nothing rewritten
+    assert {e["file"]: e["sha256"] for e in again["shards"]} == before
+    other = tmp_path / "other"
+    generate_dataset(other, 1, CONFIG, seed=6, show_progress=False)
+    with pytest.raises(ValueError, match="another seed or generator config"):
+        compact_dataset(other, tmp_path / "store")
+    (tmp_path / "store" / "states_00001.npz").write_bytes(b"garbage")
+    with pytest.raises(DatasetError, match="states_00001.npz"):
+        open_states(tmp_path / "store")
+
+
+def _split(data, i):
+    return next(name for name, rows in data.manifest["splits"].items() if i in rows)
+
+
+def test_views_render_back_to_the_generated_samples_and_keep_every_edge(generated, tmp_path):
+    compact_dataset(generated / "data", tmp_path / "store")
+    config = ViewConfig(views=3, seed=1)
+    manifest = render_views(tmp_path / "store", tmp_path / "views", config, show_progress=False)
+    assert manifest["num_states"] == 2 and manifest["views_per_state"] == 3 and manifest["num_samples"] == 6
+    views, data = open_dataset(tmp_path / "views"), open_dataset(generated / "data")
+    template = TemplateGraph(21, 0.5)
+    camera = views.camera
+    for i in range(2):
+        first = views[3 * i]
+        off = np.abs(first.depth - data[i].depth)  # view 0: the simulated state, its vertices moved <= 0.05 mm
+        assert np.median(off) < 1e-5 and (off > 1e-3).mean() < 0.005  # (a pixel at a fold's edge can jump)
+        for v in (1, 2):
+            view = views[3 * i + v]
+            assert view.sequence == data[i].sequence and camera.in_view(view.vertices)
+            np.testing.assert_allclose(template.edge_stretch(view.vertices[None]),
+                                       template.edge_stretch(first.vertices[None]), atol=1e-5)
+            assert np.abs(view.vertices[:, :2] - first.vertices[:, :2]).max() > 1e-3  # moved
+    again = render_views(tmp_path / "store", tmp_path / "views2", config, show_progress=False)
+    assert [s["sha256"] for s in again["shards"]] == [s["sha256"] for s in manifest["shards"]]
+
+
+def test_a_mirrored_view_is_an_isometry_with_the_labels_kept():
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=(9, 3)).astype(np.float32)
+    w = view_of(v, 0.7, True, (0.05, -0.02))
+    pairs = np.triu_indices(9, 1)
+    np.testing.assert_allclose(np.linalg.norm(v[pairs[0]] - v[pairs[1]], axis=1),
+                               np.linalg.norm(w[pairs[0]] - w[pairs[1]], axis=1), atol=1e-5)
+    np.testing.assert_allclose(w[:, 2], v[:, 2])
+
+
+@pytest.mark.skipif(not (COMMITTED_STORE / "states.json").exists(), reason="no committed state store")
+def test_the_committed_store_re_simulates_from_its_seed_within_1_mm():
+    index = read_states_index(COMMITTED_STORE)
+    states = open_states(COMMITTED_STORE)
+    config = generator_from_dict(index["generator"])
+    sim = ClothSim(config.scene)
+    camera = DepthCamera(sim.model, config.scene.camera)
+    arrays, _ = generate_shard(sim, camera, config, index["seed"], 0, 2)  # the first states of shard 0
+    camera.close()
+    error = np.linalg.norm(arrays["vertices"] - states.vertices[:2], axis=-1)
+    assert error.max() < 1e-3, f"re-simulated states differ by up to {1000 * error.max():.2f} mm"
+    assert index["num_states"] == len(states)
