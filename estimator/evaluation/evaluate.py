@@ -15,7 +15,7 @@ import numpy as np
 
 from estimator.dataset.occlusion import SHAPES, occlude
 from estimator.dataset.storage import camera_of, open_dataset
-from estimator.evaluation.metrics import per_vertex_error_sym, summary
+from estimator.evaluation.metrics import edge_strain, per_vertex_error_sym, summary
 from estimator.geometry.camera import visible_vertices
 from estimator.inference.refine import RefineConfig, refine_to_depth
 from estimator.inference.state_estimator import ClothStateEstimator, predict_batched
@@ -111,9 +111,10 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         surface: also compute ``p2s_cm`` (0.05 to 0.13 s a sample on the 2-core CPUs here); False leaves it out.
 
     Returns:
-        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "labels": ..., "num_samples": N, ...,
+        ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "edge_strain": ratio, "edge_strain_true":
+        the truth's, "labels": ..., "num_samples": N, ...,
         "visibility": `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
-        "p2s_cm", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded
+        "p2s_cm", "edge_strain", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded
         (`estimator.evaluation.metrics`).
     """
     t0 = time.perf_counter()
@@ -123,9 +124,11 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     camera = camera_of(manifest)
     far = None if camera is None else camera.zfar
     pred = predict_batched(est.model, depth, batch_size, device)
-    clean = summary(pred, vertices, surface)
+    side = est.config.cloth_side
+    clean = summary(pred, vertices, surface, side)
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
                               "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
+                              "edge_strain_true": edge_strain(vertices, side),
                               "visibility": visibility_errors(pred, vertices, depth, manifest), "occlusion": {}}
     if refine is not None:
         started = time.perf_counter()
@@ -133,7 +136,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
                                                   camera, est.model.template, refine)
                                   for i in range(0, len(depth), batch_size)])
         seconds = (time.perf_counter() - started) / len(depth)
-        result["refined"] = {**summary(refined, vertices, surface), "visibility": visibility_errors(refined, vertices, depth,
+        result["refined"] = {**summary(refined, vertices, surface, side), "visibility": visibility_errors(refined, vertices, depth,
                                                                                            manifest),
                              "seconds_per_sample": seconds}
     for shape in shapes:
@@ -141,7 +144,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         for fraction in levels:
             x, achieved = occluded_inputs(depth, fraction, shape, est.fill_value, est.config.cloth_z0, seed, far)
             metrics = clean if fraction == 0 else summary(predict_batched(est.model, x, batch_size, device),
-                                                          vertices, surface)
+                                                          vertices, surface, side)
             result["occlusion"][shape][f"{round(fraction * 100)}"] = {**metrics, "occluded_fraction": achieved}
     result["seconds"] = time.perf_counter() - t0
     return result
@@ -151,12 +154,14 @@ def format_table(result: dict[str, Any]) -> str:
     """A plain-text table of an `evaluate` result."""
     lines = [f"{result['arch']} on {result['data']} [{result['split']}], {result['num_samples']} samples",
              f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'p2s (cm)':>10}"
-             f"{'occluded':>10}"]
+             f"{'strain':>8}{'occluded':>10}"]
     for shape, per_level in result["occlusion"].items():
         for level, m in per_level.items():
             p2s = f"{m['p2s_cm']:>10.2f}" if "p2s_cm" in m else f"{'-':>10}"
             lines.append(f"{shape + ' ' + level + '%':<14}{m['l1']:>10.4f}{m['mve_cm']:>10.2f}"
-                         f"{m['mve_sym_cm']:>14.2f}{p2s}{m['occluded_fraction']:>10.2f}")
+                         f"{m['mve_sym_cm']:>14.2f}{p2s}{m['edge_strain']:>8.3f}{m['occluded_fraction']:>10.2f}")
+    lines.append(f"edge_strain (median over samples of the mean |edge / rest - 1|): {result['edge_strain']:.3f} "
+                 f"predicted, {result['edge_strain_true']:.3f} true")
     if result.get("visibility"):
         v = result["visibility"]
         lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "

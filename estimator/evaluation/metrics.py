@@ -13,6 +13,10 @@ arrays or torch tensors, in the row-major grid order of an ``n x n`` template (`
   correspondence (which part of the cloth is put where) costs. (A Chamfer distance between the two vertex
   sets would not do at this resolution: the true surface sampled at its cell centres instead of its
   vertices already scores 1.6 cm.)
+- ``edge_strain``: how far a mesh is from a cloth that can neither stretch nor shrink: per sample the mean
+  over the grid's edges of ``|length / rest length - 1|``, then the median over samples (0 for a mesh at
+  rest length; a settled simulated cloth scores about 0.02, a prediction shrunk by a quarter 0.25). It
+  needs the cloth's side length and takes no truth.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ import math
 import numpy as np
 import torch
 
-from estimator.geometry.grid import grid_faces, grid_symmetries
+from estimator.geometry.grid import TemplateGraph, grid_faces, grid_symmetries
 
 ArrayLike = np.ndarray | torch.Tensor
 
@@ -161,10 +165,33 @@ def p2s_cm(pred: ArrayLike, true: ArrayLike) -> float:
     return float(per_sample_p2s(pred, true).mean() * 100)
 
 
-def summary(pred: ArrayLike, true: ArrayLike, surface: bool = True) -> dict[str, float]:
-    """``{"l1": metres, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm}`` for a batch of meshes (without
-    ``p2s_cm`` when ``surface`` is False: training's per-epoch validation skips its cost)."""
+def per_sample_edge_strain(pred: ArrayLike, cloth_side: float) -> np.ndarray:
+    """``(B,)``: mean over the grid edges of ``|length / rest - 1|`` of each mesh of side ``cloth_side`` (m)."""
+    p = torch.as_tensor(pred, dtype=torch.float32)
+    p = p[None] if p.dim() == 2 else p
+    n = math.isqrt(p.shape[1])
+    if n * n != p.shape[1]:
+        raise ValueError(f"edge_strain needs a square grid; V={p.shape[1]} is not a square number")
+    template = TemplateGraph(n, cloth_side)
+    senders, receivers = (torch.as_tensor(e) for e in template.edges)
+    rest = torch.as_tensor(template.rest_lengths, dtype=torch.float32)
+    length = (p[:, senders] - p[:, receivers]).norm(dim=-1)
+    return (length / rest - 1).abs().mean(dim=1).numpy()
+
+
+def edge_strain(pred: ArrayLike, cloth_side: float) -> float:
+    """Median over samples of `per_sample_edge_strain` (0 = every edge at rest length)."""
+    return float(np.median(per_sample_edge_strain(pred, cloth_side)))
+
+
+def summary(pred: ArrayLike, true: ArrayLike, surface: bool = True, cloth_side: float | None = None
+            ) -> dict[str, float]:
+    """``{"l1": metres, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "edge_strain": ratio}`` for a batch of
+    meshes (without ``p2s_cm`` when ``surface`` is False: training's per-epoch validation skips its cost;
+    without ``edge_strain`` when ``cloth_side`` (m) is None)."""
     metrics = {"l1": l1(pred, true), "mve_cm": mve_cm(pred, true), "mve_sym_cm": mve_sym_cm(pred, true)}
     if surface:
         metrics["p2s_cm"] = p2s_cm(pred, true)
+    if cloth_side is not None:
+        metrics["edge_strain"] = edge_strain(pred, cloth_side)
     return metrics

@@ -4,11 +4,13 @@ import torch
 
 from estimator.evaluation.metrics import (
     best_symmetry,
+    edge_strain,
     l1,
     l1_loss,
     mve_cm,
     mve_sym_cm,
     p2s_cm,
+    per_sample_edge_strain,
     per_sample_mve_sym,
     per_sample_p2s,
     per_vertex_error_sym,
@@ -71,6 +73,18 @@ def test_per_vertex_errors_are_those_of_the_best_symmetry():
 def test_summary_keys_and_single_mesh_input():
     v = lifted_grid()
     assert summary(v, v) == pytest.approx({"l1": 0.0, "mve_cm": 0.0, "mve_sym_cm": 0.0, "p2s_cm": 0.0}, abs=1e-12)
+
+
+def test_edge_strain_is_zero_at_rest_and_measures_shrinkage():
+    side = 0.5
+    flat = TemplateGraph(5, side).vertices
+    assert edge_strain(flat, side) == pytest.approx(0.0, abs=1e-6)
+    shrunk = 0.75 * flat  # every edge a quarter short
+    np.testing.assert_allclose(per_sample_edge_strain(np.stack([flat, shrunk]), side), [0.0, 0.25], atol=1e-6)
+    turned = flat @ np.array([[0, 1, 0], [-1, 0, 0], [0, 0, 1]], dtype=np.float32) + 0.3  # an isometry
+    assert edge_strain(turned, side) == pytest.approx(0.0, abs=1e-6)
+    assert summary(shrunk, flat, surface=False, cloth_side=side)["edge_strain"] == pytest.approx(0.25, abs=1e-6)
+    assert edge_strain(np.stack([flat, shrunk, shrunk]), side) == pytest.approx(0.25, abs=1e-6)  # the median
 
 
 def test_point_to_mesh_distance_of_one_triangle():
