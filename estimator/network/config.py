@@ -16,6 +16,7 @@ from estimator.geometry.camera import DEFAULT_CAMERA
 from estimator.network.encoder import RESNET_LAYOUTS
 
 ARCHS = ("gat", "mlp")
+FRAMINGS = ("camera", "cloth")
 
 @dataclass(frozen=True)
 class ModelConfig:
@@ -34,7 +35,14 @@ class ModelConfig:
     image_width: int = 128
     """Width in pixels of the depth images the model accepts."""
     input_size: int | None = 96
-    """Side of the square image the encoder sees (area-downsampled inside the model); None: no resize."""
+    """Side of the square image the encoder sees: with framing ``"camera"`` the depth image area-downsampled
+    inside the model (None: no resize), with ``"cloth"`` the height map's cells per side."""
+    framing: str = "camera"
+    """What the encoder sees: ``"camera"``, the whole depth image, normalised; ``"cloth"``, a height map of a
+    ``window_side`` metre window centred on the cloth (`estimator.network.framing`), predicting in that
+    window's frame and mapping back to the world."""
+    window_side: float = 0.8
+    """With framing ``"cloth"``: the window's side in metres."""
     encoder_depth: int = 18
     """ResNet depth: 18, 34 or 50."""
     encoder_width: int = 32
@@ -64,7 +72,8 @@ class ModelConfig:
     message-passing updates (0: only at the template)."""
     pixel_projection: tuple[float, ...] | None = None
     """Row-major 3x4 matrix from world ``(x, y, z, 1)`` (m) to homogeneous image coordinates in [-1, 1]
-    (`estimator.geometry.camera.normalized_projection` of the training data's camera); needed with pixel_features."""
+    (`estimator.geometry.camera.normalized_projection` of the training data's camera); needed with
+    pixel_features and framing ``"cloth"`` (which back-projects the depth with it)."""
 
     def __post_init__(self) -> None:
         def bad(name: str, rule: str) -> ValueError:
@@ -92,9 +101,18 @@ class ModelConfig:
             raise bad("pixel_resample_every", "must be a non-negative integer")
         if self.pixel_projection is not None:
             object.__setattr__(self, "pixel_projection", tuple(float(v) for v in self.pixel_projection))
-        if self.pixel_features and (self.pixel_projection is None or len(self.pixel_projection) != 12):
-            raise bad("pixel_projection", "pixel_features needs the 12 numbers of the camera's 3x4 projection "
-                      "(train takes it from the dataset's camera)")
+        if self.framing not in FRAMINGS:
+            raise bad("framing", f"must be one of {FRAMINGS}")
+        if self.framing == "cloth" and (self.input_size is None or not self.window_side > 0):
+            raise bad("window_side", "framing 'cloth' needs window_side > 0 m and input_size (its cells)")
+        if self.needs_projection and (self.pixel_projection is None or len(self.pixel_projection) != 12):
+            raise bad("pixel_projection", "pixel_features and framing 'cloth' need the 12 numbers of the camera's "
+                      "3x4 projection (train takes it from the dataset's camera)")
+
+    @property
+    def needs_projection(self) -> bool:
+        """Whether the model uses the training camera's projection (pixel features or the cloth framing)."""
+        return bool(self.pixel_features) or self.framing == "cloth"
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -129,7 +147,8 @@ class ModelConfig:
         return dataclasses.replace(self, **changes)
 
 
-ADDED_FIELDS: dict[str, Any] = {"pixel_features": 0, "pixel_resample_every": 0, "pixel_projection": None}
+ADDED_FIELDS: dict[str, Any] = {"pixel_features": 0, "pixel_resample_every": 0, "pixel_projection": None,
+                                 "framing": "camera", "window_side": 0.8}
 """Fields newer than the first checkpoints, with the value that reproduces those checkpoints' model."""
 
 
@@ -168,6 +187,6 @@ def preset_config(preset: str = "default", arch: str = "gat", **overrides: Any) 
     if arch != "gat":
         fields = {k: v for k, v in fields.items() if not k.startswith("pixel_")}
     fields.update(overrides)
-    if fields.get("pixel_features") and fields.get("pixel_projection") is None:
+    if (fields.get("pixel_features") or fields.get("framing") == "cloth") and fields.get("pixel_projection") is None:
         fields["pixel_projection"] = tuple(DEFAULT_CAMERA.normalized_projection().ravel())
     return ModelConfig(arch=arch).replace(**fields)

@@ -2,7 +2,9 @@
 
 `EstimatorModel` is ``depth (B, H, W) metres -> resize -> normalise -> ResNet -> GAT or MLP head ->
 vertices (B, V, 3) metres``; with ``pixel_features`` the GAT also samples the ResNet's early feature maps
-where each vertex projects (`EstimatorModel.sample_pixels`).
+where each vertex projects (`EstimatorModel.sample_pixels`). With framing ``"cloth"`` the encoder sees a
+height map of a metric window centred on the cloth instead (`estimator.network.framing`), the heads
+predict in that window's frame, and the window's centre is added back.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from estimator.geometry.grid import TemplateGraph
 from estimator.network.baseline import MLPHead
 from estimator.network.config import ModelConfig
 from estimator.network.encoder import ResNetEncoder
+from estimator.network.framing import ClothWindow
 from estimator.network.gat import TemplateGAT
 
 PIXEL_STAGES = 2
@@ -52,53 +55,70 @@ class EstimatorModel(nn.Module):
         if config.pixel_features:
             projection = torch.tensor(config.pixel_projection, dtype=torch.float32).reshape(3, 4)
             self.register_buffer("pixel_projection", projection, persistent=False)
+        self.window = ClothWindow(config.pixel_projection, config.image_size, config.input_size, config.window_side) \
+            if config.framing == "cloth" else None
 
     @property
     def fill_value(self) -> float:
-        """Depth in metres that cutout and occlusion write (0 after normalisation)."""
-        return self.config.depth_mean
+        """Depth in metres that cutout and occlusion write: the normalisation mean (0 after normalisation),
+        or with framing ``"cloth"`` 0, a missing pixel (which the height map leaves empty)."""
+        return 0.0 if self.window is not None else self.config.depth_mean
 
-    def preprocess(self, depth: torch.Tensor) -> torch.Tensor:
-        """``(B, H, W)`` metres to the encoder input ``(B, 1, s, s)``, resized and normalised."""
+    def preprocess(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """``(B, H, W)`` metres to the encoder input ``(B, 1, s, s)``, resized and normalised, and the window
+        centre ``(B, 2)`` (m) with framing ``"cloth"`` (else None)."""
+        if self.window is not None:
+            return self.window(depth)
         x = depth.unsqueeze(1)
         size = self.config.input_size
         if size is not None and tuple(x.shape[-2:]) != (size, size):
             shrink = size <= min(x.shape[-2:])
             x = F.interpolate(x, size=(size, size), mode="area" if shrink else "bilinear",
                               align_corners=None if shrink else False)
-        return (x - self.config.depth_mean) / self.config.depth_std
+        return (x - self.config.depth_mean) / self.config.depth_std, None
 
-    def features(self, depth: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """Global image features ``(B, F)`` and the maps that pixel-aligned features sample (empty without
-        ``pixel_features``): the projected stage maps ``(B, pixel_features, h_k, w_k)`` and the normalised
-        depth ``(B, 1, s, s)``."""
-        x = self.preprocess(depth)
+    def features(self, depth: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor], torch.Tensor | None]:
+        """Global image features ``(B, F)``, the maps that pixel-aligned features sample (empty without
+        ``pixel_features``: the projected stage maps ``(B, pixel_features, h_k, w_k)`` and the encoder input
+        ``(B, 1, s, s)``) and the window centre (`preprocess`)."""
+        x, centre = self.preprocess(depth)
         if self.pixel_proj is None:
-            return self.encoder(x), []
+            return self.encoder(x), [], centre
         maps, f = self.encoder.stage_maps(x, PIXEL_STAGES)
-        return f, [proj(m) for proj, m in zip(self.pixel_proj, maps)] + [x]
+        return f, [proj(m) for proj, m in zip(self.pixel_proj, maps)] + [x], centre
 
     def sample_pixels(self, maps: list[torch.Tensor], points: torch.Tensor) -> torch.Tensor:
         """Bilinear samples of ``maps`` (from `features`) where ``points`` ``(B, V, 3)`` (m) project:
         ``(B, V, PIXEL_STAGES * pixel_features + 1)``; points outside the image take the border's value.
-        The projection runs in float32 even under autocast (bfloat16 rounds a 1.4 m depth to 8 mm)."""
-        p = self.pixel_projection
+        The projection runs in float32 even under autocast (bfloat16 rounds a 1.4 m depth to 8 mm). With
+        framing ``"cloth"``, ``points`` are in the window's frame and the maps are the window's."""
         with torch.autocast(points.device.type, enabled=False):
-            hom = points.float() @ p[:, :3].T + p[:, 3]
-        grid = (hom[..., :2] / hom[..., 2:].clamp_min(1e-6)).unsqueeze(1)  # (B, 1, V, 2) in [-1, 1] inside the image
+            if self.window is not None:
+                grid = (points[..., :2].float() / (self.config.window_side / 2)).unsqueeze(1)
+            else:
+                p = self.pixel_projection
+                hom = points.float() @ p[:, :3].T + p[:, 3]
+                grid = (hom[..., :2] / hom[..., 2:].clamp_min(1e-6)).unsqueeze(1)  # (B, 1, V, 2), [-1, 1] inside
         sampled = [F.grid_sample(m, grid.to(m.dtype), mode="bilinear", padding_mode="border", align_corners=False)
                    for m in maps]
         return torch.cat(sampled, dim=1).squeeze(2).transpose(1, 2)
 
     def forward(self, depth: torch.Tensor, all_steps: bool = False, return_attention: bool = False
                 ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
-        f, maps = self.features(depth)
+        f, maps, centre = self.features(depth)
         if isinstance(self.head, TemplateGAT):
             sampler = (lambda points: self.sample_pixels(maps, points)) if maps else None
-            return self.head(f, sampler, all_steps=all_steps, return_attention=return_attention)
-        if all_steps or return_attention:
+            out = self.head(f, sampler, all_steps=all_steps, return_attention=return_attention)
+        elif all_steps or return_attention:
             raise ValueError("all_steps and return_attention need a GAT model; this one is the MLP baseline")
-        return self.head(f)
+        else:
+            out = self.head(f)
+        if centre is None:
+            return out
+        shift = F.pad(centre, (0, 1))[:, None]  # (B, 1, 3): the window frame to the world
+        if return_attention:
+            return out[0] + shift, out[1]
+        return out + shift
 
 
 def build_model(config: ModelConfig) -> EstimatorModel:

@@ -161,10 +161,11 @@ def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.nd
         raise ValueError(f"model_overrides {clash} contradict the data ({ {k: data_fields[k] for k in clash} }); "
                          "grid, cloth, image size and depth normalisation come from the dataset")
     model_config = preset_config(config.preset, config.model, **config.model_overrides, **data_fields)
-    if model_config.pixel_features and "pixel_projection" not in config.model_overrides:
+    if model_config.needs_projection and "pixel_projection" not in config.model_overrides:
         camera = camera_of(manifest)
         if camera is None:
-            raise ValueError(f"pixel_features needs the dataset's camera, but {config.data}'s manifest records none")
+            raise ValueError(f"pixel_features and framing 'cloth' need the dataset's camera, but {config.data}'s "
+                             "manifest records none")
         model_config = model_config.replace(pixel_projection=tuple(camera.normalized_projection().ravel()))
     return model_config
 

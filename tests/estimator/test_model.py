@@ -33,8 +33,8 @@ def test_gat_decodes_every_step_and_mlp_refuses():
 
 def test_internal_resize_and_normalisation():
     model = build_model(tiny(image_height=64, image_width=48, input_size=32, depth_mean=1.0, depth_std=0.5))
-    x = model.preprocess(torch.full((2, 64, 48), 1.5))
-    assert x.shape == (2, 1, 32, 32) and torch.allclose(x, torch.ones_like(x))
+    x, centre = model.preprocess(torch.full((2, 64, 48), 1.5))
+    assert x.shape == (2, 1, 32, 32) and torch.allclose(x, torch.ones_like(x)) and centre is None
     assert model.fill_value == 1.0
 
 
@@ -95,7 +95,7 @@ def test_pixel_features_see_the_depth_under_each_vertex():
     u, v = np.floor(camera.project(template.vertices[12])).astype(int)  # the centre vertex's pixel
     depth[0, v - 1:v + 2, u - 1:u + 2] = 0.9  # a 10 cm bump under the centre vertex only
     with torch.no_grad():
-        f, maps = model.features(depth)
+        f, maps, _ = model.features(depth)
         local = model.sample_pixels(maps, torch.from_numpy(template.vertices)[None])
         assert f.shape == (1, model.encoder.feature_dim) and local.shape == (1, 25, 2 * 4 + 1)
         assert local[0, 12, -1].item() == pytest.approx(-1.0, abs=1e-5)      # (0.9 - 1.0) / 0.1
