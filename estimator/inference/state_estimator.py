@@ -126,32 +126,47 @@ class ClothStateEstimator:
         check_fits(self.config, self.info, grid_n=grid_n, image_size=image_size, cloth_side=cloth_side,
                    camera=camera, source="the estimator checkpoint", target=target)
 
-    def _as_batch(self, depth: np.ndarray | torch.Tensor) -> torch.Tensor:
+    def _as_batch(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None
+                  ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Check ``depth`` against the depth-input contract (`estimator.inference.depth_input`) and return it
-        as a ``(B, H, W)`` float32 tensor on the model's device, missing pixels filled."""
+        as a ``(B, H, W)`` float32 tensor on the model's device, missing pixels filled, with the projection of
+        ``camera`` for the model (None for the training camera)."""
         if not isinstance(depth, (np.ndarray, torch.Tensor)):
             raise TypeError(f"depth must be a numpy array or torch tensor, got {type(depth).__name__}")
         is_f32 = depth.dtype == np.float32 if isinstance(depth, np.ndarray) else depth.dtype == torch.float32
         if not is_f32:
             raise ValueError(f"depth must be float32 metres, got dtype {depth.dtype}; convert it with "
                              "depth.astype(np.float32) (numpy) or depth.float() (torch)")
-        h, w = self.image_size
+        projection, expected_depth = None, self.config.depth_mean
+        if camera is not None:
+            if self.config.framing != "cloth":
+                raise ValueError("this checkpoint reads depth from its training camera only (framing 'camera'); "
+                                 "leave camera= out, or use a checkpoint trained with framing 'cloth'")
+            matrix = camera.normalized_projection()
+            projection = torch.tensor(matrix, dtype=torch.float32, device=self.device)
+            expected_depth = float(matrix[2, 3])  # the depth of the table's centre in that camera
+        h, w = self.image_size if camera is None else camera.image_size
         if depth.ndim not in (2, 3) or tuple(depth.shape[-2:]) != (h, w):
-            raise ValueError(f"depth must have shape ({h}, {w}) or (B, {h}, {w}) for this checkpoint, got "
-                             f"{tuple(depth.shape)}; render at {w}x{h} or use a checkpoint trained at your size")
+            raise ValueError(f"depth must have shape ({h}, {w}) or (B, {h}, {w}) for this "
+                             f"{'camera' if camera is not None else 'checkpoint'}, got {tuple(depth.shape)}; render "
+                             f"at {w}x{h} or pass the camera it comes from (camera=, framing 'cloth' checkpoints)")
         x = torch.as_tensor(depth)
         x = (x.unsqueeze(0) if x.ndim == 2 else x).to(self.device)
-        camera = self.camera
-        check_depth(x, self.config.depth_mean, *((camera.znear, camera.zfar) if camera else (None, None)))
-        return fill_missing(x)
+        camera = camera or self.camera
+        check_depth(x, expected_depth, *((camera.znear, camera.zfar) if camera else (None, None)))
+        return fill_missing(x), projection
 
-    def predict(self, depth: np.ndarray | torch.Tensor) -> np.ndarray | torch.Tensor:
+    def predict(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None
+                ) -> np.ndarray | torch.Tensor:
         """Estimate the cloth's vertices.
 
         Args:
             depth: ``(H, W)`` or ``(B, H, W)`` float32 metres along the optical axis, from the camera the
                 checkpoint was trained on. Pixels that are 0 or NaN are missing (what a real depth camera
                 reports where it sees nothing) and are filled from their nearest valid neighbours first.
+            camera: the camera ``depth`` comes from, when it is not the training camera (intrinsics, pose,
+                image size): only for checkpoints trained with framing ``"cloth"``, which read a metric
+                window on the cloth from any camera that sees it at a density like the training camera's.
 
         Returns:
             ``(B, V, 3)`` float32 world-frame vertex positions in metres, row-major grid order (``B = 1``
@@ -162,9 +177,9 @@ class ClothStateEstimator:
                 that cannot come from the checkpoint's camera (millimetres, a camera far higher or lower than
                 in training): the message says what is expected (`estimator.inference.depth_input`).
         """
-        x = self._as_batch(depth)
+        x, projection = self._as_batch(depth, camera)
         with torch.inference_mode():
-            out = self.model(x)
+            out = self.model(x, projection=projection)
         return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
 
     def predict_refined(self, depth: np.ndarray, config: RefineConfig | None = None) -> np.ndarray:
@@ -176,7 +191,7 @@ class ClothStateEstimator:
         if camera is None:
             raise ValueError("this checkpoint records no training camera, which refinement needs to back-project "
                              "the depth; use a checkpoint written by `clothlift train` on generated data")
-        batch = self._as_batch(depth)
+        batch, _ = self._as_batch(depth)
         with torch.inference_mode():
             predicted = self.model(batch).cpu().numpy()
         return refine_to_depth(predicted, batch.cpu().numpy(), camera, self.model.template, config)
@@ -185,7 +200,7 @@ class ClothStateEstimator:
         """``(L + 1, B, V, 3)`` float32 metres: the mesh decoded after the encoder and each GAT update."""
         if self.config.arch != "gat":
             raise ValueError("predict_steps needs a GAT checkpoint; this one is the MLP baseline")
-        x = self._as_batch(depth)
+        x, _ = self._as_batch(depth)
         with torch.inference_mode():
             out = self.model(x, all_steps=True)
         return out.cpu().numpy()

@@ -64,11 +64,16 @@ class EstimatorModel(nn.Module):
         or with framing ``"cloth"`` 0, a missing pixel (which the height map leaves empty)."""
         return 0.0 if self.window is not None else self.config.depth_mean
 
-    def preprocess(self, depth: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def preprocess(self, depth: torch.Tensor, projection: torch.Tensor | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """``(B, H, W)`` metres to the encoder input ``(B, 1, s, s)``, resized and normalised, and the window
-        centre ``(B, 2)`` (m) with framing ``"cloth"`` (else None)."""
+        centre ``(B, 2)`` (m) with framing ``"cloth"`` (else None). ``projection``: with framing ``"cloth"``,
+        the ``(3, 4)`` normalised projection of the camera the depth comes from, if not the training one."""
         if self.window is not None:
-            return self.window(depth)
+            return self.window(depth, projection)
+        if projection is not None:
+            raise ValueError("this model reads depth from its training camera only (framing 'camera'); a model "
+                             "trained with framing 'cloth' takes other cameras")
         x = depth.unsqueeze(1)
         size = self.config.input_size
         if size is not None and tuple(x.shape[-2:]) != (size, size):
@@ -77,11 +82,12 @@ class EstimatorModel(nn.Module):
                               align_corners=None if shrink else False)
         return (x - self.config.depth_mean) / self.config.depth_std, None
 
-    def features(self, depth: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor], torch.Tensor | None]:
+    def features(self, depth: torch.Tensor, projection: torch.Tensor | None = None
+                 ) -> tuple[torch.Tensor, list[torch.Tensor], torch.Tensor | None]:
         """Global image features ``(B, F)``, the maps that pixel-aligned features sample (empty without
         ``pixel_features``: the projected stage maps ``(B, pixel_features, h_k, w_k)`` and the encoder input
         ``(B, 1, s, s)``) and the window centre (`preprocess`)."""
-        x, centre = self.preprocess(depth)
+        x, centre = self.preprocess(depth, projection)
         if self.pixel_proj is None:
             return self.encoder(x), [], centre
         maps, f = self.encoder.stage_maps(x, PIXEL_STAGES)
@@ -103,9 +109,9 @@ class EstimatorModel(nn.Module):
                    for m in maps]
         return torch.cat(sampled, dim=1).squeeze(2).transpose(1, 2)
 
-    def forward(self, depth: torch.Tensor, all_steps: bool = False, return_attention: bool = False
-                ) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
-        f, maps, centre = self.features(depth)
+    def forward(self, depth: torch.Tensor, all_steps: bool = False, return_attention: bool = False,
+                projection: torch.Tensor | None = None) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
+        f, maps, centre = self.features(depth, projection)
         if isinstance(self.head, TemplateGAT):
             sampler = (lambda points: self.sample_pixels(maps, points)) if maps else None
             out = self.head(f, sampler, all_steps=all_steps, return_attention=return_attention)

@@ -87,3 +87,28 @@ def test_an_untrained_cloth_framed_model_puts_the_flat_template_on_the_cloth(arc
         with torch.no_grad():  # the same cloth 10 cm further: the same mesh 10 cm further
             delta = (moved(shifted) - out)[0].mean(0).numpy()
         np.testing.assert_allclose(delta, [0.1, 0.0, 0.0], atol=0.015)
+
+
+def test_a_cloth_framed_estimator_reads_another_camera(tmp_path):
+    from estimator.inference.state_estimator import ClothStateEstimator
+    from estimator.network.checkpoint import save_checkpoint
+
+    torch.manual_seed(0)
+    config = preset_config("tiny", grid_n=5, framing="cloth", input_size=32, depth_mean=1.4,
+                           image_height=DEFAULT_CAMERA.height, image_width=DEFAULT_CAMERA.width)
+    model = build_model(config)
+    with torch.no_grad():  # untrained, the decoder puts out the flat template whatever the image: perturb it
+        for p in model.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    estimator = ClothStateEstimator.from_checkpoint(save_checkpoint(tmp_path / "m", model))
+    boxes = [(0.1, -0.05, 0.15, 0.06)]
+    lower = CameraModel.top_down(160, 120, 55.0, (0.0, 0.05, 1.1))
+    seen = estimator.predict(scene_depth(DEFAULT_CAMERA, boxes).numpy())
+    other = estimator.predict(scene_depth(lower, boxes).numpy(), camera=lower)
+    assert np.linalg.norm(seen - other, axis=-1).mean() < 0.01  # the same window, so nearly the same mesh
+    with pytest.raises(ValueError, match=r"\(120, 160\)"):
+        estimator.predict(scene_depth(lower, boxes).numpy())  # without its camera: refused, not misread
+    camera_framed = ClothStateEstimator.from_checkpoint(
+        save_checkpoint(tmp_path / "c", build_model(config.replace(framing="camera", pixel_projection=None))))
+    with pytest.raises(ValueError, match="framing 'cloth'"):
+        camera_framed.predict(scene_depth(lower, boxes).numpy(), camera=lower)
