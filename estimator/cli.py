@@ -126,12 +126,13 @@ def _train(args: argparse.Namespace) -> int:
     given = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final,
              "seed": args.seed, "cutout_prob": args.cutout_prob, "cutout_count": args.cutout_count,
              "rotate_prob": args.rotate_prob, "depth_noise_std": args.depth_noise_std,
-             "resample_loss_weight": args.resample_loss_weight,
+             "resample_loss_weight": args.resample_loss_weight, "edge_loss_weight": args.edge_loss_weight,
+             "keypoint_loss_weight": args.keypoint_loss_weight,
              "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
              "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads}
     config = TrainConfig(data=args.data, out=args.out, model=args.model, preset=args.preset,
                          model_overrides=overrides, bf16=args.bf16, canonical_labels=args.canonical_labels,
-                         resume=args.resume,
+                         symmetric_loss=args.symmetric_loss, resume=args.resume,
                          progress=not args.no_progress, **{k: v for k, v in given.items() if v is not None})
     path = train(config)
     print(path)
@@ -201,6 +202,13 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--resample-loss-weight", type=float,
                    help="pixel-resampling GAT: weight of the L1 loss of the meshes it re-samples at; 0: off "
                         "[default: 0.0]")
+    p.add_argument("--symmetric-loss", action="store_true",
+                   help="score each sample against the truth relabelled by the grid symmetry closest to the "
+                        "prediction (the square's corners cannot be told apart)")
+    p.add_argument("--edge-loss-weight", type=float,
+                   help="weight of the mean |edge length / rest - 1| of the prediction; 0: off [default: 0.0]")
+    p.add_argument("--keypoint-loss-weight", type=float,
+                   help="weight of the L1 of the corners, edge midpoints and centre (TRTM); 0: off [default: 0.0]")
     p.add_argument("--max-samples", type=int, help="use only this many training samples [default: all]")
     p.add_argument("--canonical-labels", action="store_true",
                    help="relabel targets by the grid symmetry closest to the flat template (TRTM)")

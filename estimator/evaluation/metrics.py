@@ -165,6 +165,13 @@ def p2s_cm(pred: ArrayLike, true: ArrayLike) -> float:
     return float(per_sample_p2s(pred, true).mean() * 100)
 
 
+def edge_strain_per_sample(pred: torch.Tensor, template: TemplateGraph) -> torch.Tensor:
+    """``(B,)`` differentiable: mean over ``template``'s edges of ``|length / rest - 1|`` of ``pred`` ``(B, V, 3)`` m."""
+    senders, receivers = (torch.as_tensor(e, device=pred.device) for e in template.edges)
+    rest = torch.as_tensor(template.rest_lengths, dtype=pred.dtype, device=pred.device)
+    return ((pred[:, senders] - pred[:, receivers]).norm(dim=-1) / rest - 1).abs().mean(dim=1)
+
+
 def per_sample_edge_strain(pred: ArrayLike, cloth_side: float) -> np.ndarray:
     """``(B,)``: mean over the grid edges of ``|length / rest - 1|`` of each mesh of side ``cloth_side`` (m)."""
     p = torch.as_tensor(pred, dtype=torch.float32)
@@ -172,11 +179,8 @@ def per_sample_edge_strain(pred: ArrayLike, cloth_side: float) -> np.ndarray:
     n = math.isqrt(p.shape[1])
     if n * n != p.shape[1]:
         raise ValueError(f"edge_strain needs a square grid; V={p.shape[1]} is not a square number")
-    template = TemplateGraph(n, cloth_side)
-    senders, receivers = (torch.as_tensor(e) for e in template.edges)
-    rest = torch.as_tensor(template.rest_lengths, dtype=torch.float32)
-    length = (p[:, senders] - p[:, receivers]).norm(dim=-1)
-    return (length / rest - 1).abs().mean(dim=1).numpy()
+    with torch.no_grad():
+        return edge_strain_per_sample(p, TemplateGraph(n, cloth_side)).cpu().numpy()
 
 
 def edge_strain(pred: ArrayLike, cloth_side: float) -> float:

@@ -33,6 +33,7 @@ from estimator.inference.state_estimator import predict_batched
 from estimator.network.checkpoint import AS_GENERATED, CANONICAL
 from estimator.network.config import ModelConfig, preset_config
 from estimator.network.model import EstimatorModel, build_model
+from estimator.training.losses import MeshLoss
 from estimator.training.run_dir import RunDir, run_checkpoint
 
 __all__ = ["TrainConfig", "lr_at", "model_config_for", "run_checkpoint", "train"]
@@ -88,6 +89,13 @@ class TrainConfig:
     """For a GAT with ``pixel_resample_every = k``: the L1 loss of the meshes decoded where its nodes
     re-sample the image (after updates k, 2k, ...), times this, is added to the final mesh's; 0: the final
     mesh only (eq. 3.9)."""
+    symmetric_loss: bool = False
+    """Score each sample against the truth relabelled by the grid symmetry under which the prediction is
+    closest (`estimator.training.losses`); every loss term uses that labelling."""
+    edge_loss_weight: float = 0.0
+    """Weight of the prediction's mean ``|edge length / rest - 1|`` (a cloth neither stretches nor shrinks)."""
+    keypoint_loss_weight: float = 0.0
+    """Weight of the L1 of the 9 keypoints (corners, edge midpoints, centre), TRTM's keypoint term."""
     max_train_samples: int | None = None
     """Use only the first this many training samples (quick runs); None: all."""
     max_val_samples: int | None = None
@@ -117,8 +125,9 @@ class TrainConfig:
             raise ValueError(f"rotate_prob must lie in [0, 1], got {self.rotate_prob}")
         if self.depth_noise_std < 0:
             raise ValueError(f"depth_noise_std must be >= 0 metres, got {self.depth_noise_std}")
-        if self.resample_loss_weight < 0:
-            raise ValueError(f"resample_loss_weight must be >= 0, got {self.resample_loss_weight}")
+        for name in ("resample_loss_weight", "edge_loss_weight", "keypoint_loss_weight"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.cutout_prob <= 1 or self.cutout_count < 1:
             raise ValueError("cutout_prob must lie in [0, 1] and cutout_count be >= 1")
         lo, hi = self.cutout_size
@@ -205,6 +214,7 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
     model.train()
     every = model.config.pixel_resample_every if model.config.pixel_features else 0
     looked = config.resample_loss_weight > 0 and 0 < every < model.config.message_steps
+    criterion = MeshLoss(model.template, config.symmetric_loss, config.edge_loss_weight, config.keypoint_loss_weight)
     total, count = 0.0, 0
     bar = tqdm(batches, desc=f"epoch {epoch + 1}/{config.epochs}", disable=not config.progress,
                leave=False, file=sys.stderr)
@@ -215,11 +225,12 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
         y = torch.from_numpy(np.ascontiguousarray(target)).to(config.device)
         with torch.autocast(torch.device(config.device).type, dtype=torch.bfloat16, enabled=config.bf16):
             pred = model(x, all_steps=looked)  # (L + 1, B, V, 3) with the re-sampling loss, else (B, V, 3)
-        final = l1_loss(pred[-1].float() if looked else pred.float(), y)
-        loss = final
+        mesh = pred[-1].float() if looked else pred.float()
+        target = criterion.labelled(mesh, y)
+        loss, final = criterion(mesh, target)
         if looked:  # the meshes the nodes re-sample at: after updates k, 2k, ... (< L)
             loss = loss + config.resample_loss_weight * torch.stack(
-                [l1_loss(p.float(), y) for p in pred[every:-1:every]]).mean()
+                [l1_loss(p.float(), target) for p in pred[every:-1:every]]).mean()
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()

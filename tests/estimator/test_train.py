@@ -169,3 +169,14 @@ def test_bf16_on_a_cpu_without_native_bfloat16_warns_and_still_trains(dataset_di
     assert len(slow) == (0 if native else 1)
     machine = json.loads(weights.with_suffix(".json").read_text())["training"]["machine"]
     assert machine["cpu_native_bf16"] == native
+
+
+def test_training_with_the_symmetric_edge_and_keypoint_losses_records_them(dataset_dir, tmp_path):
+    plain = train(quick(dataset_dir, tmp_path / "plain"))
+    shaped = train(quick(dataset_dir, tmp_path / "shaped", symmetric_loss=True, edge_loss_weight=0.5,
+                         keypoint_loss_weight=1.0))
+    a, b = (json.loads(p.with_suffix(".json").read_text())["training"] for p in (plain, shaped))
+    assert b["train_config"]["symmetric_loss"] and b["train_config"]["edge_loss_weight"] == 0.5
+    assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
+    with pytest.raises(ValueError, match="keypoint_loss_weight"):
+        quick(dataset_dir, tmp_path / "bad", keypoint_loss_weight=-1.0)
