@@ -126,6 +126,7 @@ def _train(args: argparse.Namespace) -> int:
     given = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final,
              "seed": args.seed, "cutout_prob": args.cutout_prob, "cutout_count": args.cutout_count,
              "rotate_prob": args.rotate_prob, "depth_noise_std": args.depth_noise_std,
+             "occluder_prob": args.occluder_prob, "missing_prob": args.missing_prob,
              "resample_loss_weight": args.resample_loss_weight, "edge_loss_weight": args.edge_loss_weight,
              "keypoint_loss_weight": args.keypoint_loss_weight,
              "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
@@ -201,6 +202,12 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                         "[default: 0.0]")
     p.add_argument("--resample-loss-weight", type=float,
                    help="pixel-resampling GAT: weight of the L1 loss of the meshes it re-samples at; 0: off "
+                        "[default: 0.0]")
+    p.add_argument("--occluder-prob", type=float,
+                   help="probability of an arm reaching in over a training image's cloth (a nearer occluder over "
+                        "5 to 30 %% of it) [default: 0.0]")
+    p.add_argument("--missing-prob", type=float,
+                   help="probability of a training image losing up to 5 %% of its pixels, half at depth edges "
                         "[default: 0.0]")
     p.add_argument("--symmetric-loss", action="store_true",
                    help="score each sample against the truth relabelled by the grid symmetry closest to the "

@@ -12,14 +12,24 @@ fills the background at one depth; pass ``table_depth`` to override it.
 Occlusion masks cover a chosen fraction of the cloth's image area exactly (up to ties): a distance field
 around a random cloth pixel is thresholded at the quantile of its values over the cloth pixels. A
 Chebyshev distance with a random aspect ratio gives a rectangle; a Euclidean distance divided by a random
-smooth angular radius function gives a star-shaped, non-rectangular blob.
+smooth angular radius function gives a star-shaped, non-rectangular blob; the distance to a segment from
+a random point of the image border to the cloth pixel gives an *arm* reaching in. Rectangles and blobs are
+erased (set to the fill depth); an arm is a nearer occluder, as a robot's arm is: its pixels take the
+depth of a surface `ARM_HEIGHT` above the table, so the camera sees the arm, not a hole.
+
+`drop_pixels` makes the other thing a real depth camera does: pixels with no reading (0), most of them at
+depth edges (where a structured-light or stereo camera loses the surface), the rest scattered.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-SHAPES = ("rect", "blob")
+SHAPES = ("rect", "blob", "arm")
+ARM_HEIGHT = (0.45, 0.9)
+"""Range (m above the table) of the surface an arm occluder shows the camera."""
+EDGE_JUMP = 0.01
+"""A pixel is at a depth edge when its 3x3 neighbourhood spans more than this (m)."""
 
 
 def table_depth(depth: np.ndarray, far: float | None = None) -> float:
@@ -46,6 +56,13 @@ def _distance_field(shape: str, height: int, width: int, centre: tuple[int, int]
     if shape == "rect":
         aspect = np.exp(rng.uniform(-np.log(2.5), np.log(2.5)))
         return np.maximum(np.abs(dr) * np.sqrt(aspect), np.abs(dc) / np.sqrt(aspect))
+    if shape == "arm":
+        side, t = rng.integers(4), rng.uniform(0, 1)
+        start = [(0.0, t * width), (height - 1.0, t * width), (t * height, 0.0), (t * height, width - 1.0)][side]
+        sr, sc = start[0] - centre[0], start[1] - centre[1]
+        length = max(np.hypot(sr, sc), 1e-9)
+        along = np.clip((dr * sr + dc * sc) / length ** 2, 0.0, 1.0)  # 0 at the cloth pixel, 1 at the border
+        return np.hypot(dr - along * sr, dc - along * sc)
     if shape == "blob":
         theta = np.arctan2(dr, dc)
         radius = np.ones_like(theta)
@@ -61,8 +78,8 @@ def occlusion_mask(cloth: np.ndarray, fraction: float, shape: str, rng: np.rando
     Args:
         cloth: ``(H, W)`` bool cloth mask (`cloth_mask`).
         fraction: share of the cloth pixels to cover, in [0, 1].
-        shape: ``"rect"`` or ``"blob"``.
-        rng: random generator (centre, aspect ratio, blob outline).
+        shape: ``"rect"``, ``"blob"`` or ``"arm"``.
+        rng: random generator (centre, aspect ratio, blob outline, arm direction).
 
     Returns:
         ``(H, W)`` bool; empty when ``fraction`` is 0 or the image has no cloth pixels.
@@ -90,8 +107,8 @@ def occlude(depth: np.ndarray, fraction: float, shape: str, fill: float, seed: i
     Args:
         depth: ``(N, H, W)`` float32 metres.
         fraction: share of each image's cloth pixels to erase.
-        shape: ``"rect"`` or ``"blob"``.
-        fill: depth written to erased pixels, metres.
+        shape: ``"rect"``, ``"blob"`` or ``"arm"``.
+        fill: depth written to erased pixels, metres (an arm writes its own nearer depth instead).
         seed: image ``i`` uses ``np.random.default_rng([seed, i])``.
         table, threshold, far: cloth detection (`cloth_mask`).
 
@@ -101,11 +118,40 @@ def occlude(depth: np.ndarray, fraction: float, shape: str, fill: float, seed: i
     out = np.array(depth, dtype=np.float32, copy=True)
     achieved = np.zeros(len(out))
     for i, image in enumerate(out):
-        cloth = cloth_mask(image, table, threshold, far)
-        mask = occlusion_mask(cloth, fraction, shape, np.random.default_rng([seed, i]))
+        rng = np.random.default_rng([seed, i])
+        below = table_depth(image, far) if table is None else table
+        cloth = cloth_mask(image, below, threshold, far)
+        mask = occlusion_mask(cloth, fraction, shape, rng)
         achieved[i] = (mask & cloth).sum() / max(cloth.sum(), 1)
-        image[mask] = fill
+        image[mask] = below - rng.uniform(*ARM_HEIGHT) if shape == "arm" else fill
     return out, achieved
+
+
+def depth_edges(depth: np.ndarray, jump: float = EDGE_JUMP) -> np.ndarray:
+    """``(H, W)`` bool: pixels whose 3x3 neighbourhood spans more than ``jump`` metres of depth."""
+    padded = np.pad(depth, 1, mode="edge")
+    h, w = depth.shape
+    windows = np.stack([padded[r:r + h, c:c + w] for r in range(3) for c in range(3)])
+    return windows.max(0) - windows.min(0) > jump
+
+
+def drop_pixels(depth: np.ndarray, share: float, seed: int = 0, edge_share: float = 0.5) -> np.ndarray:
+    """A copy of ``depth`` ``(N, H, W)`` with ``share`` of each image's pixels missing (0), repeatably.
+
+    Up to ``edge_share`` of the dropped pixels are drawn from the depth edges (`depth_edges`), the rest from
+    anywhere; image ``i`` uses ``np.random.default_rng([seed, i])``.
+    """
+    if not 0.0 <= share <= 1.0 or not 0.0 <= edge_share <= 1.0:
+        raise ValueError(f"share and edge_share must lie in [0, 1], got {share} and {edge_share}")
+    out = np.array(depth, dtype=np.float32, copy=True)
+    for i, image in enumerate(out):
+        rng = np.random.default_rng([seed, i])
+        count = int(round(share * image.size))
+        edges = np.flatnonzero(depth_edges(image))
+        at_edges = rng.choice(edges, size=min(len(edges), int(round(edge_share * count))), replace=False)
+        rest = rng.choice(np.setdiff1d(np.arange(image.size), at_edges), size=count - len(at_edges), replace=False)
+        image.ravel()[np.concatenate([at_edges, rest])] = 0.0
+    return out
 
 
 def cutout(depth: np.ndarray, rng: np.random.Generator, prob: float, count: int,

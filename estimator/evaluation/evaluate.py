@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from estimator.dataset.occlusion import SHAPES, occlude
+from estimator.dataset.occlusion import SHAPES, drop_pixels, occlude
 from estimator.dataset.storage import camera_of, open_dataset
 from estimator.evaluation.metrics import edge_strain, per_vertex_error_sym, summary
 from estimator.geometry.camera import visible_vertices
@@ -21,6 +21,8 @@ from estimator.inference.refine import RefineConfig, refine_to_depth
 from estimator.inference.state_estimator import ClothStateEstimator, predict_batched
 
 LEVELS = (0.0, 0.10, 0.25, 0.40)
+MISSING_SHARES = (0.03, 0.10)
+"""Shares of an image's pixels made missing (0) in the ``missing`` rows, half of them at depth edges."""
 
 
 def cloth_threshold(z0: float) -> float:
@@ -101,7 +103,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         split: ``"train"``, ``"val"``, ``"test"`` or ``"all"``. The truth is compared in the checkpoint's vertex
             labelling (`ClothStateEstimator.labels`); ``mve_sym_cm`` does not depend on it.
         levels: occluded fractions of the cloth's image area.
-        shapes: occluder shapes, ``"rect"`` and/or ``"blob"``.
+        shapes: occluder shapes, of ``"rect"``, ``"blob"`` (erased) and ``"arm"`` (a nearer occluder).
         seed: occlusion seed.
         max_samples: evaluate only the first this many samples.
         batch_size: inference batch size.
@@ -114,7 +116,9 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "edge_strain": ratio, "edge_strain_true":
         the truth's, "labels": ..., "num_samples": N, ...,
         "visibility": `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
-        "p2s_cm", "edge_strain", "occluded_fraction"}, ...}}}``; the top-level metrics are unoccluded
+        "p2s_cm", "edge_strain", "occluded_fraction"}, ...}}, "missing": {"3": {...}, "10": {...}}}`` (with
+        3 % and 10 % of the pixels missing, half at depth edges, filled as `predict` fills them); the
+        top-level metrics are unoccluded
         (`estimator.evaluation.metrics`).
     """
     t0 = time.perf_counter()
@@ -146,6 +150,9 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
             metrics = clean if fraction == 0 else summary(predict_batched(est.model, x, batch_size, device),
                                                           vertices, surface, side)
             result["occlusion"][shape][f"{round(fraction * 100)}"] = {**metrics, "occluded_fraction": achieved}
+    result["missing"] = {f"{round(share * 100)}": summary(predict_batched(est.model, drop_pixels(depth, share, seed),
+                                                                          batch_size, device), vertices, surface, side)
+                         for share in MISSING_SHARES}
     result["seconds"] = time.perf_counter() - t0
     return result
 
@@ -160,6 +167,8 @@ def format_table(result: dict[str, Any]) -> str:
             p2s = f"{m['p2s_cm']:>10.2f}" if "p2s_cm" in m else f"{'-':>10}"
             lines.append(f"{shape + ' ' + level + '%':<14}{m['l1']:>10.4f}{m['mve_cm']:>10.2f}"
                          f"{m['mve_sym_cm']:>14.2f}{p2s}{m['edge_strain']:>8.3f}{m['occluded_fraction']:>10.2f}")
+    for share, m in result.get("missing", {}).items():
+        lines.append(f"{share} % of the pixels missing: mve_sym {m['mve_sym_cm']:.2f} cm, l1 {m['l1']:.4f} m")
     lines.append(f"edge_strain (median over samples of the mean |edge / rest - 1|): {result['edge_strain']:.3f} "
                  f"predicted, {result['edge_strain_true']:.3f} true")
     if result.get("visibility"):

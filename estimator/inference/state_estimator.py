@@ -24,12 +24,13 @@ DEFAULT_CHECKPOINT = Path(str(files("clothlift.assets") / "estimator_gat.safeten
 
 def predict_batched(model: EstimatorModel, depth: np.ndarray, batch_size: int = 64, device: str = "cpu",
                     all_steps: bool = False) -> np.ndarray:
-    """Model predictions for ``(N, H, W)`` depth: ``(N, V, 3)`` (or ``(L + 1, N, V, 3)``) float32 metres."""
+    """Model predictions for ``(N, H, W)`` depth: ``(N, V, 3)`` (or ``(L + 1, N, V, 3)``) float32 metres.
+    Missing pixels (0, NaN, inf) are filled first, as `ClothStateEstimator.predict` fills them."""
     model.eval()
     outs = []
     with torch.inference_mode():
         for i in range(0, len(depth), batch_size):
-            x = torch.from_numpy(np.ascontiguousarray(depth[i:i + batch_size])).to(device)
+            x = fill_missing(torch.from_numpy(np.ascontiguousarray(depth[i:i + batch_size])).to(device))
             outs.append(model(x, all_steps=True) if all_steps else model(x))
     return torch.cat(outs, dim=1 if all_steps else 0).cpu().numpy()
 

@@ -24,11 +24,12 @@ from tqdm import tqdm
 
 from estimator import machine
 from estimator.dataset.noise import depth_noise
-from estimator.dataset.occlusion import cutout
+from estimator.dataset.occlusion import cutout, drop_pixels, occlude
 from estimator.dataset.rotation import check_rotatable, rotate_quarter_turns
 from estimator.dataset.storage import ClothDataset, DatasetError, camera_of, open_dataset
 from estimator.evaluation.metrics import l1_loss, summary
 from estimator.geometry.grid import canonical_labels
+from estimator.inference.depth_input import fill_missing
 from estimator.inference.state_estimator import predict_batched
 from estimator.network.checkpoint import AS_GENERATED, CANONICAL
 from estimator.network.config import ModelConfig, preset_config
@@ -81,6 +82,12 @@ class TrainConfig:
     """Probability that a training sample is turned by 1 to 3 random quarter turns about the camera axis,
     image and vertices together (`estimator.dataset.rotation`; WenbWa/TRTM trains with 90-degree turns); 0: off.
     Needs a square image from a camera straight above the world origin."""
+    occluder_prob: float = 0.0
+    """Probability that a training image gets an arm reaching in over the cloth, a nearer occluder covering
+    5 to 30 % of the cloth's image area (`estimator.dataset.occlusion`, shape ``"arm"``); 0: off."""
+    missing_prob: float = 0.0
+    """Probability that a training image loses up to 5 % of its pixels (0: missing), half at depth edges,
+    then filled as `predict` fills them (`estimator.inference.depth_input`); 0: off."""
     depth_noise_std: float = 0.0
     """Largest standard deviation (m) of Gaussian pixel noise added to each training image after cutout
     (`estimator.dataset.noise`; each image draws its own from [0, this]); 0: off. A real depth camera at the
@@ -121,8 +128,9 @@ class TrainConfig:
         if self.epochs < 1 or self.batch_size < 2:
             raise ValueError(f"need epochs >= 1 and batch_size >= 2 (BatchNorm), got {self.epochs}, "
                              f"{self.batch_size}")
-        if not 0 <= self.rotate_prob <= 1:
-            raise ValueError(f"rotate_prob must lie in [0, 1], got {self.rotate_prob}")
+        for name in ("rotate_prob", "occluder_prob", "missing_prob"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         if self.depth_noise_std < 0:
             raise ValueError(f"depth_noise_std must be >= 0 metres, got {self.depth_noise_std}")
         for name in ("resample_loss_weight", "edge_loss_weight", "keypoint_loss_weight"):
@@ -181,7 +189,8 @@ def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.nd
 
 def augment(depth: np.ndarray, vertices: np.ndarray, config: TrainConfig, rng: np.random.Generator,
             template: np.ndarray, fill: float) -> tuple[np.ndarray, np.ndarray]:
-    """One training batch's augmentation: quarter turns, cutout, then depth noise (each when enabled).
+    """One training batch's augmentation: quarter turns, arm occluders, cutout, missing pixels, then depth
+    noise (each when enabled; missing pixels are left 0 for the caller to fill).
 
     Args:
         depth: ``(B, H, W)`` float32 metres, a copy (modified in place).
@@ -196,8 +205,16 @@ def augment(depth: np.ndarray, vertices: np.ndarray, config: TrainConfig, rng: n
         depth, vertices = rotate_quarter_turns(depth, vertices, turns)
         if config.canonical_labels:  # a turned cloth is relabelled like any other target
             vertices = canonical_labels(vertices, template)
+    seed = int(rng.integers(2 ** 31))
+    if config.occluder_prob > 0:
+        arms = np.flatnonzero(rng.random(len(depth)) < config.occluder_prob)
+        for i in arms:
+            depth[i] = occlude(depth[i:i + 1], rng.uniform(0.05, 0.3), "arm", fill, seed=seed + int(i))[0][0]
     if config.cutout_prob > 0:
         cutout(depth, rng, config.cutout_prob, config.cutout_count, config.cutout_size, fill)
+    if config.missing_prob > 0:
+        for i in np.flatnonzero(rng.random(len(depth)) < config.missing_prob):
+            depth[i] = drop_pixels(depth[i:i + 1], rng.uniform(0.0, 0.05), seed=seed + int(i))[0]
     if config.depth_noise_std > 0:
         depth_noise(depth, rng, config.depth_noise_std)
     return depth, vertices
@@ -221,7 +238,7 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
     for idx in bar:
         # fancy indexing copies: augmentation never touches the dataset
         x, target = augment(depth[idx], vertices[idx], config, rng, model.template.vertices, model.fill_value)
-        x = torch.from_numpy(x).to(config.device)
+        x = fill_missing(torch.from_numpy(x).to(config.device))
         y = torch.from_numpy(np.ascontiguousarray(target)).to(config.device)
         with torch.autocast(torch.device(config.device).type, dtype=torch.bfloat16, enabled=config.bf16):
             pred = model(x, all_steps=looked)  # (L + 1, B, V, 3) with the re-sampling loss, else (B, V, 3)

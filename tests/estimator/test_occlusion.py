@@ -1,7 +1,16 @@
 import numpy as np
 import pytest
 
-from estimator.dataset.occlusion import cloth_mask, cutout, occlude, occlusion_mask, table_depth
+from estimator.dataset.occlusion import (
+    ARM_HEIGHT,
+    cloth_mask,
+    cutout,
+    depth_edges,
+    drop_pixels,
+    occlude,
+    occlusion_mask,
+    table_depth,
+)
 
 
 @pytest.fixture(scope="module")
@@ -23,6 +32,27 @@ def test_occlusion_covers_the_requested_share_of_the_cloth(depth, shape, fractio
     assert np.allclose(achieved, fraction, atol=0.03)
     changed = out != depth
     assert (out[changed] == np.float32(0.97)).all()
+
+
+def test_an_arm_is_a_nearer_occluder_reaching_in_from_the_border(depth):
+    out, achieved = occlude(depth, 0.25, "arm", fill=0.97, seed=3)
+    assert np.allclose(achieved, 0.25, atol=0.03)
+    for image, before in zip(out, depth):
+        changed = image != before
+        arm = np.unique(image[changed])
+        assert len(arm) == 1 and 1.0 - ARM_HEIGHT[1] <= arm[0] <= 1.0 - ARM_HEIGHT[0]  # one surface, above the cloth
+        rows, cols = np.nonzero(changed)
+        assert min(rows.min(), cols.min()) == 0 or rows.max() == 63 or cols.max() == 63  # it comes from outside
+
+
+def test_dropped_pixels_are_missing_and_half_of_them_at_depth_edges(depth):
+    out = drop_pixels(depth, 0.05, seed=2)
+    for image, before in zip(out, depth):
+        missing = image == 0
+        assert missing.sum() == round(0.05 * image.size)
+        edges = depth_edges(before)
+        assert (missing & edges).sum() >= min(edges.sum(), round(0.025 * image.size)) * 0.9
+    assert np.array_equal(out, drop_pixels(depth, 0.05, seed=2))
 
 
 def test_blobs_are_not_rectangles(depth):

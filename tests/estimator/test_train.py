@@ -7,6 +7,7 @@ import torch
 from safetensors.torch import load_file
 
 from estimator.cli import main as cli_main
+from estimator.dataset import open_dataset
 from estimator.evaluation.metrics import l1_loss
 from estimator.network.config import preset_config
 from estimator.network.model import build_model
@@ -180,3 +181,18 @@ def test_training_with_the_symmetric_edge_and_keypoint_losses_records_them(datas
     assert np.isfinite(b["train_l1_augmented"]) and b["train_l1_augmented"] != a["train_l1_augmented"]
     with pytest.raises(ValueError, match="keypoint_loss_weight"):
         quick(dataset_dir, tmp_path / "bad", keypoint_loss_weight=-1.0)
+
+
+def test_arm_occluders_and_missing_pixels_augment_training_images(dataset_dir, tmp_path):
+    from estimator.training.train import augment
+
+    config = TrainConfig(data="d", out="o", cutout_prob=0.0, occluder_prob=1.0, missing_prob=1.0)
+    data = open_dataset(dataset_dir)
+    depth = np.stack([data[i].depth for i in range(4)])
+    vertices = np.stack([data[i].vertices for i in range(4)])
+    out, target = augment(depth.copy(), vertices, config, np.random.default_rng(0), vertices[0], fill=1.0)
+    assert np.array_equal(target, vertices)
+    assert all((image == 0).any() for image in out)  # missing pixels, for the loop to fill
+    assert all((image < before.min() - 0.3).any() for image, before in zip(out, depth))  # an arm, nearer
+    run = train(quick(dataset_dir, tmp_path / "run", occluder_prob=0.5, missing_prob=0.5))
+    assert json.loads(run.with_suffix(".json").read_text())["training"]["train_config"]["missing_prob"] == 0.5
