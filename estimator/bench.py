@@ -4,7 +4,8 @@ Models are freshly initialised (speed does not depend on the weights) and timed 
 ``torch.inference_mode`` with torch's default thread count; the figure reported is the median of the
 repeats after warm-up. Keys are ``{arch}_{preset}[_cuda]_batch1_ms``, ``..._batch1_hz`` and
 ``..._batch{B}_samples_per_s``, plus ``gat_default_batch1_hz`` (the shipped GAT: the number the real-time claim is
-about), ``gat_global_default_*`` (the GAT with the thesis' node input, the image feature only) and
+about), ``gat_global_default_*`` (the GAT with the thesis' node input, the image feature only), ``gat_cloth_default_*``
+(the GAT on the cloth-centred height map, `estimator.network.framing`) and
 ``gat_over_mlp_{preset}_batch1_latency_ratio`` (a ratio from one run, comparable across CPUs).
 """
 
@@ -23,6 +24,7 @@ from estimator.network.model import build_model, count_parameters
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "gat": ("gat", {}), "mlp": ("mlp", {}),
     "gat_global": ("gat", {"pixel_features": 0}),  # the thesis' node input: the image feature only
+    "gat_cloth": ("gat", {"framing": "cloth"}),  # the cloth-centred height-map input
 }
 """Timed models: name -> (arch, model config overrides of the preset)."""
 
@@ -47,7 +49,7 @@ def time_model(arch: str, preset: str, device: str, repeats: int, batch: int, wa
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
 
     def run(b: int):
-        x = 0.9 + 0.1 * torch.rand(b, h, w, device=device)
+        x = 1.3 + 0.1 * torch.rand(b, h, w, device=device)  # 0 to 0.1 m above the table: all cloth
 
         def fn() -> None:
             with torch.inference_mode():
@@ -84,7 +86,7 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
     for device in devices:
         for preset, reps, b in runs:
             for name, (arch, overrides) in VARIANTS.items():
-                if name == "gat_global" and preset != "default":
+                if name in ("gat_global", "gat_cloth") and preset != "default":
                     continue  # the variant is timed at the default size only
                 tag = f"{name}_{preset}" + ("_cuda" if device == "cuda" else "")
                 warmup = 3 if preset == "default" else 1
