@@ -1,6 +1,6 @@
-"""Files on disk that clothlift writes and reads back: SHA-256 checksums, atomic JSON writes, and reading a
-versioned JSON document (a dataset manifest, a checkpoint's config) with one clear error when it is not
-what this version reads. Pure standard library."""
+"""Files on disk that clothlift writes and reads back: SHA-256 checksums, atomic JSON and ``.npz`` writes,
+and reading a versioned JSON document (a dataset manifest, a checkpoint's config) with one clear error when
+it is not what this version reads. The standard library, and numpy for ``.npz``."""
 
 from __future__ import annotations
 
@@ -18,6 +18,19 @@ def file_sha256(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def write_npz_atomic(path: str | os.PathLike, arrays: dict[str, Any], compressed: bool = False) -> None:
+    """Write ``arrays`` as an ``.npz`` to ``path.tmp``, fsync, then rename it onto ``path`` (never half written)."""
+    import numpy as np
+
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        (np.savez_compressed if compressed else np.savez)(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def write_json_atomic(path: str | os.PathLike, doc: Any) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from estimator.dataset import storage
-from estimator.files import file_sha256, read_versioned_json, write_json_atomic
+from estimator.files import file_sha256, read_versioned_json, write_json_atomic, write_npz_atomic
 
 FORMAT_VERSION = 1
 STATES_NAME = "states.json"
@@ -64,13 +64,7 @@ def decode_vertices(deltas: np.ndarray) -> np.ndarray:
 
 def write_states_shard(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """Write one store shard atomically (compressed), from ``vertex_deltas``, ``action``, ``sequence``, ``step``."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez_compressed(f, **{k: np.ascontiguousarray(arrays[k], dtype=d) for k, d in _KEYS.items()})
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    write_npz_atomic(path, {k: np.ascontiguousarray(arrays[k], dtype=d) for k, d in _KEYS.items()}, compressed=True)
 
 
 def read_states_shard(path: Path, expected_sha256: str | None = None) -> dict[str, np.ndarray]:

@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from estimator.files import file_sha256, read_versioned_json, write_json_atomic
+from estimator.files import file_sha256, read_versioned_json, write_json_atomic, write_npz_atomic
 from estimator.geometry.camera import CameraModel
 
 FORMAT_VERSION = 1
@@ -96,13 +96,7 @@ def write_shard(path: Path, arrays: dict[str, np.ndarray]) -> None:
     for key in SHARD_KEYS:
         if len(arrays[key]) != n:
             raise ValueError(f"shard {path}: '{key}' has {len(arrays[key])} rows, 'depth' has {n}")
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, **{k: np.ascontiguousarray(arrays[k], dtype=d) for k, d in SHARD_KEYS.items()})
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    write_npz_atomic(path, {k: np.ascontiguousarray(arrays[k], dtype=d) for k, d in SHARD_KEYS.items()})
 
 
 def read_shard(path: Path, expected_sha256: str | None = None) -> dict[str, np.ndarray]:

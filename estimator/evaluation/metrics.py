@@ -15,7 +15,7 @@ arrays or torch tensors, in the row-major grid order of an ``n x n`` template (`
   vertices already scores 1.6 cm.)
 - ``edge_strain``: how far a mesh is from a cloth that can neither stretch nor shrink: per sample the mean
   over the grid's edges of ``|length / rest length - 1|``, then the median over samples (0 for a mesh at
-  rest length; a settled simulated cloth scores about 0.02, a prediction shrunk by a quarter 0.25). It
+  rest length; settled simulated cloths score about 0.003, a prediction shrunk by a quarter 0.25). It
   needs the cloth's side length and takes no truth.
 """
 
