@@ -68,7 +68,7 @@ def _render(args: argparse.Namespace) -> int:
         camera = dataclasses.replace(scene.camera, width=args.image_size, height=args.image_size)
     config = ViewConfig(views=args.views, mirror_prob=args.mirror_prob, max_shift=args.max_shift, seed=args.seed)
     manifest = render_views(args.store, args.out, config, camera, show_progress=not args.no_progress)
-    print(f"{args.out}: {manifest['num_samples']} samples ({manifest['num_states']} states x "
+    print(f"{manifest['directory']}: {manifest['num_samples']} samples ({manifest['num_states']} states x "
           f"{manifest['views_per_state']} views) in {len(manifest['shards'])} shards")
     return 0
 
@@ -175,7 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("render", help="render a state store into a dataset, several views (turned, mirrored, "
                                       "moved) a state")
     p.add_argument("store", help="a state store directory (`clothlift compact`)")
-    p.add_argument("--out", required=True, help="dataset directory to write (rerun the same command to resume)")
+    p.add_argument("--out", help="dataset directory to write (rerun the same command to resume, or after the "
+                                 "store grew) [default: a directory in the clothlift cache]")
     p.add_argument("--views", type=int, default=8, help="views per state (view 0 is the state as simulated)")
     p.add_argument("--mirror-prob", type=float, default=0.5, help="probability that a further view is mirrored")
     p.add_argument("--max-shift", type=float, default=0.1, help="largest move of a view along each table axis (m)")

@@ -20,6 +20,16 @@ def file_sha256(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
+def cache_root() -> Path:
+    """The clothlift cache directory: ``$CLOTHLIFT_CACHE_DIR``, else ``$XDG_CACHE_HOME/clothlift``, else
+    ``~/.cache/clothlift`` (start states, rendered views)."""
+    if os.environ.get("CLOTHLIFT_CACHE_DIR"):
+        return Path(os.environ["CLOTHLIFT_CACHE_DIR"])
+    if os.environ.get("XDG_CACHE_HOME"):
+        return Path(os.environ["XDG_CACHE_HOME"]) / "clothlift"
+    return Path.home() / ".cache" / "clothlift"
+
+
 def write_npz_atomic(path: str | os.PathLike, arrays: dict[str, Any], compressed: bool = False) -> None:
     """Write ``arrays`` as an ``.npz`` to ``path.tmp``, fsync, then rename it onto ``path`` (never half written)."""
     import numpy as np

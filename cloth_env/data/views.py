@@ -31,6 +31,7 @@ from cloth_env.sim.config import CameraConfig
 from cloth_env.sim.simulator import ClothSim
 from estimator.dataset import storage
 from estimator.dataset.states import open_states, read_states_index
+from estimator.files import cache_root
 
 
 @dataclass(frozen=True)
@@ -82,34 +83,44 @@ def draw_views(vertices: np.ndarray, config: ViewConfig, rng: np.random.Generato
     return np.stack(out)
 
 
-def views_key(store: str | os.PathLike, config: ViewConfig, camera: CameraConfig | None) -> str:
-    """A short hash of a store's index, the view config and the camera: the cache directory's name."""
-    text = json.dumps([read_states_index(Path(store)), asdict(config), None if camera is None else asdict(camera)],
-                      sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+def _request(index: dict[str, Any], config: ViewConfig, camera: CameraConfig) -> dict[str, Any]:
+    """What a rendered dataset depends on besides the store's shards (which only grow): the store's source,
+    the views and the camera."""
+    return {"seed": index["seed"], "generator": index["generator"], "views": asdict(config),
+            "camera": asdict(camera)}
 
 
-def render_views(store: str | os.PathLike, out: str | os.PathLike, config: ViewConfig | None = None,
+def views_cache_dir(store: str | os.PathLike, config: ViewConfig | None = None, camera: CameraConfig | None = None
+                    ) -> Path:
+    """Where `render_views` puts a store's views by default: ``cache_root()/views/<hash>`` of `_request`, the
+    same directory as the store grows (its new shards are rendered there, the old ones kept)."""
+    index = read_states_index(Path(store))
+    camera = camera or generator_from_dict(index["generator"]).scene.camera
+    text = json.dumps(_request(index, config or ViewConfig(), camera), sort_keys=True, default=str)
+    return cache_root() / "views" / hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def render_views(store: str | os.PathLike, out: str | os.PathLike | None = None, config: ViewConfig | None = None,
                  camera: CameraConfig | None = None, show_progress: bool = True) -> dict[str, Any]:
     """Render every state of ``store`` as ``config.views`` views into the dataset ``out`` (resumable by shard).
 
     Args:
         store: a state store directory.
-        out: the dataset directory to write (`estimator.dataset.storage` format, one shard per store shard).
+        out: the dataset directory to write (`estimator.dataset.storage` format, one shard per store shard);
+            None: `views_cache_dir`. Rerun after the store grew, it renders only the new shards.
         config: the views (defaults if None).
         camera: the depth camera; None: the one of the store's generator config.
 
     Returns:
-        The dataset's manifest.
+        The dataset's manifest (its ``directory`` names where it was written).
     """
     config = config or ViewConfig()
     states = open_states(store)
     generator = generator_from_dict(states.index["generator"])
     scene = generator.scene if camera is None else replace(generator.scene, camera=camera)
-    out = Path(out)
+    out = Path(out) if out is not None else views_cache_dir(store, config, scene.camera)
     out.mkdir(parents=True, exist_ok=True)
-    storage.check_or_write_request(out, {"states": read_states_index(Path(store)), "views": asdict(config),
-                                         "camera": asdict(scene.camera)})
+    storage.check_or_write_request(out, _request(states.index, config, scene.camera))
     sim = ClothSim(scene)
     depth_camera = DepthCamera(sim.model, scene.camera)
     pinhole = depth_camera.pinhole
@@ -147,4 +158,4 @@ def render_views(store: str | os.PathLike, out: str | os.PathLike, config: ViewC
                                       source="clothlift render", num_states=len(states),
                                       views_per_state=config.views, views=asdict(config))
     storage.write_manifest(out, manifest)
-    return manifest
+    return {**manifest, "directory": str(out)}

@@ -37,20 +37,12 @@ from cloth_env.data.shard_pool import worker_initargs
 from cloth_env.sim.camera import camera_model
 from cloth_env.sim.config import SceneConfig
 from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
+from estimator.files import cache_root
 
 SOURCES = ("cache", "generate")
 CACHE_VERSION = 2
 GENERATION_TRIES = 5
 """Sequences tried (with derived seeds) before a start state is given up as unstable."""
-
-
-def cache_root() -> Path:
-    """The clothlift cache directory (see the module docstring)."""
-    if os.environ.get("CLOTHLIFT_CACHE_DIR"):
-        return Path(os.environ["CLOTHLIFT_CACHE_DIR"])
-    if os.environ.get("XDG_CACHE_HOME"):
-        return Path(os.environ["XDG_CACHE_HOME"]) / "clothlift"
-    return Path.home() / ".cache" / "clothlift"
 
 
 def generate_start_state(sim: ClothSim, config: GeneratorConfig, seed: list[int] | int) -> np.ndarray:

@@ -95,3 +95,22 @@ def test_the_committed_store_re_simulates_from_its_seed_within_1_mm():
     error = np.linalg.norm(arrays["vertices"] - states.vertices[:2], axis=-1)
     assert error.max() < 1e-3, f"re-simulated states differ by up to {1000 * error.max():.2f} mm"
     assert index["num_states"] == len(states)
+
+
+def test_views_render_into_the_cache_and_only_the_new_shards_when_the_store_grows(generated, tmp_path, monkeypatch):
+    import shutil
+
+    monkeypatch.setenv("CLOTHLIFT_CACHE_DIR", str(tmp_path / "cache"))
+    partial = tmp_path / "partial"  # the generation while it ran: its first shard only
+    partial.mkdir()
+    for name in ("generation.json", "shard_00000.npz"):
+        shutil.copy(generated / "data" / name, partial / name)
+    compact_dataset(partial, tmp_path / "store")
+    config = ViewConfig(views=2)
+    first = render_views(tmp_path / "store", config=config, show_progress=False)
+    assert first["directory"].startswith(str(tmp_path / "cache")) and first["num_states"] == 1
+    kept = (Path(first["directory"]) / "shard_00000.npz").stat().st_mtime_ns
+    compact_dataset(generated / "data", tmp_path / "store")  # the store grew by a shard
+    grown = render_views(tmp_path / "store", config=config, show_progress=False)
+    assert grown["directory"] == first["directory"] and grown["num_samples"] == 4
+    assert (Path(grown["directory"]) / "shard_00000.npz").stat().st_mtime_ns == kept
