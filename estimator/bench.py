@@ -2,10 +2,11 @@
 
 Models are freshly initialised (speed does not depend on the weights) and timed in eval mode under
 ``torch.inference_mode`` with torch's default thread count; the figure reported is the median of the
-repeats after warm-up. Keys are ``{arch}_{preset}[_cuda]_batch1_ms``, ``..._batch1_hz`` and
-``..._batch{B}_samples_per_s``, plus ``gat_default_batch1_hz`` (the shipped GAT: the number the real-time claim is
-about), ``gat_global_default_*`` (the GAT with the thesis' node input, the image feature only), ``gat_cloth_default_*``
-(the GAT on the cloth-centred height map, `estimator.network.framing`) and
+repeats after warm-up, the batch-1 calls of all models of a preset taking turns (`time_models`). Keys are
+``{arch}_{preset}[_cuda]_batch1_ms``, ``..._batch1_hz`` and ``..._batch{B}_samples_per_s``, plus
+``gat_default_batch1_hz`` (the shipped GAT: the number the real-time claim is about),
+``gat_global_default_*`` (the GAT with the thesis' node input, the image feature only),
+``gat_cloth_default_*`` (the GAT on the cloth-centred height map, `estimator.network.framing`) and
 ``gat_over_mlp_{preset}_batch1_latency_ratio`` (a ratio from one run, comparable across CPUs).
 """
 
@@ -29,38 +30,51 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 """Timed models: name -> (arch, model config overrides of the preset)."""
 
 
-def _median_seconds(fn, repeats: int, warmup: int = 3) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return sorted(times)[len(times) // 2]
+def _seconds(fn) -> float:
+    t0 = time.perf_counter()
+    fn()
+    return time.perf_counter() - t0
 
 
-def time_model(arch: str, preset: str, device: str, repeats: int, batch: int, warmup: int = 3,
-               overrides: dict[str, Any] | None = None) -> dict[str, float]:
-    """Batch-1 latency and batch-``batch`` throughput of a freshly built model on ``device``."""
-    torch.manual_seed(0)
-    model = build_model(preset_config(preset, arch, **(overrides or {}))).to(device).eval()
-    h, w = model.config.image_size
+def time_models(variants: dict[str, tuple[str, dict[str, Any]]], preset: str, device: str, repeats: int,
+                batch: int, warmup: int = 3) -> dict[str, dict[str, float]]:
+    """Batch-1 latency and batch-``batch`` throughput of freshly built models on ``device``: ``{name: figures}``.
+
+    The batch-1 runs of all models take turns (one call each, ``repeats`` rounds, the median reported), so
+    that a CPU whose speed drifts during the benchmark (turbo, a neighbour's load) moves them all alike and
+    their ratios hold; the batched runs (a fifth as many) follow one model at a time.
+    """
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+    calls, result = {}, {}
+    for name, (arch, overrides) in variants.items():
+        torch.manual_seed(0)
+        model = build_model(preset_config(preset, arch, **overrides)).to(device).eval()
+        h, w = model.config.image_size
 
-    def run(b: int):
-        x = 1.3 + 0.1 * torch.rand(b, h, w, device=device)  # 0 to 0.1 m above the table: all cloth
+        def call(b: int, model=model, h=h, w=w):
+            x = 1.3 + 0.1 * torch.rand(b, h, w, device=device)  # 0 to 0.1 m above the table: all cloth
 
-        def fn() -> None:
-            with torch.inference_mode():
-                model(x)
-            sync()
-        return fn
-
-    one = _median_seconds(run(1), repeats, warmup)
-    many = _median_seconds(run(batch), max(2, repeats // 5), min(warmup, 1))
-    return {"batch1_ms": one * 1e3, "batch1_hz": 1.0 / one, f"batch{batch}_samples_per_s": batch / many,
-            "parameters": count_parameters(model), "weights_mb": count_parameters(model) * 4 / 2**20}
+            def fn() -> None:
+                with torch.inference_mode():
+                    model(x)
+                sync()
+            return fn
+        calls[name] = (call(1), call(batch))
+        result[name] = {"parameters": count_parameters(model), "weights_mb": count_parameters(model) * 4 / 2**20}
+    for one, _ in calls.values():
+        for _ in range(warmup):
+            one()
+    times: dict[str, list[float]] = {name: [] for name in calls}
+    for _ in range(repeats):
+        for name, (one, _) in calls.items():
+            times[name].append(_seconds(one))
+    for name, (_, many) in calls.items():
+        many()
+        t_many = sorted(_seconds(many) for _ in range(max(2, repeats // 5)))[max(2, repeats // 5) // 2]
+        t_one = sorted(times[name])[repeats // 2]
+        result[name].update({"batch1_ms": t_one * 1e3, "batch1_hz": 1.0 / t_one,
+                             f"batch{batch}_samples_per_s": batch / t_many})
+    return result
 
 
 def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32, thesis_batch: int = 8,
@@ -69,7 +83,8 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
 
     Args:
         repeats: timed batch-1 runs at the default preset (batched runs use a fifth as many).
-        thesis_repeats: the same at the thesis preset (51x51, ResNet-34 full width, 1080x1080 depth downsampled to 256x256).
+        thesis_repeats: the same at the thesis preset (51x51, ResNet-34 full width, 1080x1080 depth
+            downsampled to 256x256).
         batch: batch size of the default preset's throughput figure.
         thesis_batch: batch size of the thesis preset's throughput figure.
         thesis: also time the thesis preset.
@@ -85,12 +100,12 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
     devices = ["cpu"] + (["cuda"] if cuda else [])
     for device in devices:
         for preset, reps, b in runs:
-            for name, (arch, overrides) in VARIANTS.items():
-                if name in ("gat_global", "gat_cloth") and preset != "default":
-                    continue  # the variant is timed at the default size only
+            variants = {name: v for name, v in VARIANTS.items()  # the variants are timed at the default size only
+                        if preset == "default" or name not in ("gat_global", "gat_cloth")}
+            timed = time_models(variants, preset, device, reps, b, 3 if preset == "default" else 1)
+            for name, figures in timed.items():
                 tag = f"{name}_{preset}" + ("_cuda" if device == "cuda" else "")
-                warmup = 3 if preset == "default" else 1
-                for key, value in time_model(arch, preset, device, reps, b, warmup, overrides).items():
+                for key, value in figures.items():
                     result[f"{tag}_{key}"] = value
         suffix = "_cuda" if device == "cuda" else ""
         for preset, _, _ in runs:  # within one run, so comparable across machines
