@@ -31,6 +31,10 @@ ROWS = {  # name: (what changes, model config overrides, other TrainConfig field
     "cloth": ("+ cloth-centred height map (0.8 m window, 96 cells)", {"framing": "cloth"}, {}),
     "cloth_losses": ("+ symmetric L1, edge-length (0.5) and keypoint (1) terms", {"framing": "cloth"},
                      {"symmetric_loss": True, "edge_loss_weight": 0.5, "keypoint_loss_weight": 1.0}),
+    "cloth_losses_occluders": ("+ arms nearer the camera (p 0.3) and dropped pixels (p 0.3) in training",
+                               {"framing": "cloth"}, {"symmetric_loss": True, "edge_loss_weight": 0.5,
+                                                      "keypoint_loss_weight": 1.0, "occluder_prob": 0.3,
+                                                      "missing_prob": 0.3}),
 }
 
 

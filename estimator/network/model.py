@@ -41,6 +41,9 @@ class EstimatorModel(nn.Module):
         self.config = config
         self.template = TemplateGraph(config.grid_n, config.cloth_side, config.cloth_z0)
         self.encoder = ResNetEncoder(config.encoder_depth, config.encoder_width, in_channels=1)
+        # channels-last lets the CPU's oneDNN convolutions run (about 1.8x faster than the default layout's
+        # fallback at batch 1); the weights load into this layout from any checkpoint
+        self.encoder.to(memory_format=torch.channels_last)
         f = self.encoder.feature_dim
         if config.arch == "gat":
             node_dim = PIXEL_STAGES * config.pixel_features + 1 if config.pixel_features else 0
@@ -88,6 +91,7 @@ class EstimatorModel(nn.Module):
         ``pixel_features``: the projected stage maps ``(B, pixel_features, h_k, w_k)`` and the encoder input
         ``(B, 1, s, s)``) and the window centre (`preprocess`)."""
         x, centre = self.preprocess(depth, projection)
+        x = x.contiguous(memory_format=torch.channels_last)
         if self.pixel_proj is None:
             return self.encoder(x), [], centre
         maps, f = self.encoder.stage_maps(x, PIXEL_STAGES)
