@@ -171,6 +171,16 @@ def test_a_bad_argument_value_is_one_line_and_exit_2(tmp_path, capsys):
     assert capsys.readouterr().err.count("\n") == 1
 
 
+def test_compact_and_render_of_the_wrong_directory_are_one_line(tmp_path, capsys):
+    (tmp_path / "empty").mkdir()
+    assert main(["compact", str(tmp_path / "empty"), str(tmp_path / "store")]) == 2
+    assert capsys.readouterr().err == (f"clothlift: error: {tmp_path / 'empty'} has no generation.json: not a "
+                                       "`clothlift generate` directory\n")
+    assert main(["render", str(tmp_path / "empty"), "--out", str(tmp_path / "views")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("clothlift: error: ") and "state store" in err and err.count("\n") == 1
+
+
 def test_show_with_an_index_out_of_range_is_one_line(dataset, tmp_path, capsys):
     assert main(["show", str(dataset), "--split", "test", "--index", "5", "--out", str(tmp_path / "x.png")]) == 2
     assert capsys.readouterr().err == f"clothlift: error: --index 5 is out of range: {dataset} [test] has 2 samples\n"
