@@ -107,14 +107,14 @@ def run_shards(jobs: list[ShardJob], run: Callable[[ShardJob], Any], workers: in
         bar.update(progress.get())
 
 
-def _run_indexed(run: Callable[[ShardJob], Any], indexed: tuple[int, ShardJob]) -> tuple[int, Any]:
-    return indexed[0], run(indexed[1])
+def _run_with_job(run: Callable[[ShardJob], Any], job: ShardJob) -> tuple[ShardJob, Any]:
+    return job, run(job)
 
 
 def _collect(pool: Any, run: Callable[[ShardJob], Any], jobs: list[ShardJob], progress: Any, bar: tqdm,
              on_result: Callable[[ShardJob, Any], None]) -> None:
     done = 0
-    pending = pool.imap_unordered(functools.partial(_run_indexed, run), enumerate(jobs))
+    pending = pool.imap_unordered(functools.partial(_run_with_job, run), jobs)
     while done < len(jobs):
         try:
             while True:
@@ -122,10 +122,10 @@ def _collect(pool: Any, run: Callable[[ShardJob], Any], jobs: list[ShardJob], pr
         except queue.Empty:
             pass
         try:
-            index, result = pending.next(timeout=0.01)
+            job, result = pending.next(timeout=0.01)
         except mp.TimeoutError:
             continue
-        on_result(jobs[index], result)
+        on_result(job, result)
         done += 1
 
 

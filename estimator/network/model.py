@@ -41,8 +41,8 @@ class EstimatorModel(nn.Module):
         self.config = config
         self.template = TemplateGraph(config.grid_n, config.cloth_side, config.cloth_z0)
         self.encoder = ResNetEncoder(config.encoder_depth, config.encoder_width, in_channels=1)
-        # channels-last lets the CPU's oneDNN convolutions run (about 1.8x faster than the default layout's
-        # fallback at batch 1); the weights load into this layout from any checkpoint
+        # channels-last lets the CPU's oneDNN convolutions run (the encoder 1.37x faster than on the default
+        # layout's fallback at batch 1, docs/experiments.md); the weights load into this layout from any checkpoint
         self.encoder.to(memory_format=torch.channels_last)
         f = self.encoder.feature_dim
         if config.arch == "gat":

@@ -6,8 +6,8 @@
   chosen without gradient; every other term then uses that labelling. The canonical relabelling of the
   targets (`estimator.geometry.grid.canonical_labels`, ``--canonical-labels``) is the other way out.
 - **Edge length** (``edge_weight``): the mean over the grid's edges of ``|length / rest - 1|`` of the
-  prediction (its `estimator.evaluation.metrics.per_sample_edge_strain`): a cloth can neither stretch nor
-  shrink, and a regression that averages hypotheses shrinks it.
+  prediction (`estimator.evaluation.metrics.edge_strain_per_sample`, the metric's differentiable form): a
+  cloth can neither stretch nor shrink, and a regression that averages hypotheses shrinks it.
 - **Keypoints** (``keypoint_weight``, TRTM's): the L1 of the 9 keypoints (corners, edge midpoints, centre)
   under the chosen labelling, weighted on top of the vertex term.
 """

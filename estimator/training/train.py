@@ -205,10 +205,10 @@ def augment(depth: np.ndarray, vertices: np.ndarray, config: TrainConfig, rng: n
         depth, vertices = rotate_quarter_turns(depth, vertices, turns)
         if config.canonical_labels:  # a turned cloth is relabelled like any other target
             vertices = canonical_labels(vertices, template)
-    seed = int(rng.integers(2 ** 31))
+    # drawn only when used, so that runs without these augmentations keep the random stream they had
+    seed = int(rng.integers(2 ** 31)) if config.occluder_prob > 0 or config.missing_prob > 0 else 0
     if config.occluder_prob > 0:
-        arms = np.flatnonzero(rng.random(len(depth)) < config.occluder_prob)
-        for i in arms:
+        for i in np.flatnonzero(rng.random(len(depth)) < config.occluder_prob):
             depth[i] = occlude(depth[i:i + 1], rng.uniform(0.05, 0.3), "arm", fill, seed=seed + int(i))[0][0]
     if config.cutout_prob > 0:
         cutout(depth, rng, config.cutout_prob, config.cutout_count, config.cutout_size, fill)
