@@ -36,6 +36,13 @@ ROWS = {  # name: (what changes, model config overrides, other TrainConfig field
                                                       "keypoint_loss_weight": 1.0, "occluder_prob": 0.3,
                                                       "missing_prob": 0.3}),
 }
+_FULL = ROWS["cloth_losses_occluders"][2]
+ROWS.update({  # sizing: the last row's recipe with fewer message-passing updates
+    "steps_6": ("(sizing) the row above with 6 message-passing updates instead of 15",
+                {"framing": "cloth", "message_steps": 6}, _FULL),
+    "steps_3": ("(sizing) the row above with 3 message-passing updates",
+                {"framing": "cloth", "message_steps": 3}, _FULL),
+})
 
 
 def score(checkpoint: Path, fresh: str, turned: str | None) -> dict[str, float]:
@@ -64,7 +71,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
     out = Path(args.out)
-    results = {}
+    table = out / "ablation.json"  # rows run earlier (perhaps by another process) stay in the table
+    results = json.loads(table.read_text()) if table.exists() else {}
     for name in args.rows:
         _, overrides, fields = ROWS[name]
         run = out / name
@@ -75,14 +83,20 @@ def main() -> None:
         done = metrics.exists() and len(metrics.read_text().splitlines()) - 1 >= args.epochs
         best = run_checkpoint(run) if done else train(config)
         results[name] = score(best, args.fresh, args.turned)
+        seconds = sum(float(line.split(",")[6]) for line in metrics.read_text().splitlines()[1:])
+        results[name]["train_hours"] = seconds / 3600
         print(name, json.dumps(results[name]), flush=True)
-    lines = ["| row | test mve_sym (cm) | edge_strain | 25 % rect | 25 % arm | 3 % missing | turned views |",
-             "|---|---|---|---|---|---|---|"]
-    for name, r in results.items():
+    if table.exists():  # another process may have added rows meanwhile
+        results = {**json.loads(table.read_text()), **results}
+    lines = ["| row | test mve_sym (cm) | edge_strain | 25 % rect | 25 % arm | 3 % missing | turned views | "
+             "training (h) |", "|---|---|---|---|---|---|---|---|"]
+    for name in (n for n in ROWS if n in results):
+        r = results[name]
         turned = f"{r['turned_mve_sym_cm']:.2f}" if "turned_mve_sym_cm" in r else "-"
+        hours = f"{r['train_hours']:.2f}" if "train_hours" in r else "-"
         lines.append(f"| {ROWS[name][0]} | {r['mve_sym_cm']:.2f} | {r['edge_strain']:.3f} | "
                      f"{r['rect25_mve_sym_cm']:.2f} | {r['arm25_mve_sym_cm']:.2f} | {r['missing3_mve_sym_cm']:.2f} | "
-                     f"{turned} |")
+                     f"{turned} | {hours} |")
     out.mkdir(parents=True, exist_ok=True)
     (out / "ablation.md").write_text("\n".join(lines) + "\n")
     (out / "ablation.json").write_text(json.dumps(results, indent=1))

@@ -1,13 +1,18 @@
-"""`ClothEnv`: the base of the cloth tasks (simulator, camera, estimator adapter, observations, rendering).
+"""`ClothEnv`: the shared core of the cloth tasks (simulator, camera, observations, estimator, start states,
+rendering, the step loop and its input checks).
 
-A task subclasses `ClothEnv`, defines its action space and `step`, and overrides `gripper_state` and
-`reset_task`. The base class owns:
+A task is one small subclass (``cloth_lift``, ``cloth_flatten``, ``cloth_fold``): it picks an
+`cloth_env.envs.actions.ActionMode` (how an action moves the grippers) and defines its score, success, reward
+terms and extra info (the hooks `score`, `is_success`, `rewards`, `task_info`, `reset_task`, `goal`). The core
+owns:
 
 - the physics (`cloth_env.sim.simulator.ClothSim`, ``self.sim``) and the start states (`start_states`);
 - the top-down `cloth_env.sim.camera.DepthCamera` that renders the depth image observations (created on first
   use, so ``mesh_true`` environments never open a GL context unless they render);
 - the `EstimatorAdapter` for ``mesh_estimated`` (checked at construction, weights loaded on first use);
-- the observation vector (see `ObservationLayout`) and ``render()`` (``rgb_array`` / ``depth_array``).
+- the observation vector (see `ObservationLayout`) and ``render()`` (``rgb_array`` / ``depth_array``);
+- `step`: check the action, run it, score the new state, sum the reward terms, end the episode on success or
+  after ``max_actions``, and turn a numerically unstable simulation into a truncation.
 
 Observations are one flat float32 ``Box`` (not a ``Dict``): every SB3 algorithm takes it with ``MlpPolicy``
 as it is, ``VecNormalize`` and frame stacking work on it, and SB3's checker accepts it without warnings
@@ -29,11 +34,12 @@ import gymnasium as gym
 import numpy as np
 
 from cloth_env.data.generator import GeneratorConfig, generator_from_dict
+from cloth_env.envs.actions import ActionMode
 from cloth_env.envs.estimator_adapter import EstimatorAdapter
-from cloth_env.envs.start_states import StartStates
+from cloth_env.envs.start_states import EVAL_SETS, StartStates
 from cloth_env.sim.camera import DepthCamera, camera_model
 from cloth_env.sim.config import SceneConfig, scene_from_dict
-from cloth_env.sim.simulator import ClothSim
+from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
 
 OBS_MODES = ("mesh_estimated", "mesh_true", "depth")
 RENDER_MODES = ("rgb_array", "depth_array")
@@ -53,12 +59,14 @@ class ObservationLayout:
     ``mesh_*`` modes: ``obs[3 * i : 3 * i + 3]`` is vertex ``i``'s xyz (m), row-major grid order, for
     ``i < V``; then the gripper state. ``depth`` mode: ``obs[:H * W]`` is the scaled depth image row by row
     (``height = clip((camera_z - depth) / camera_z, 0, 1)``: the seen surface's height above the table
-    as a share of the camera height, 0 for the table), then the gripper state.
+    as a share of the camera height, 0 for the table), then the gripper state. A task with a goal (a fold
+    line) puts its ``goal_dim`` entries, each in [-1, 1], last.
     """
 
     obs_mode: str
     num_vertices: int
     image_size: tuple[int, int]
+    goal_dim: int = 0
 
     @property
     def main_size(self) -> int:
@@ -68,7 +76,7 @@ class ObservationLayout:
 
     @property
     def size(self) -> int:
-        return self.main_size + GRIPPER_DIM
+        return self.main_size + GRIPPER_DIM + self.goal_dim
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` float32 vectors of the observation space."""
@@ -76,17 +84,20 @@ class ObservationLayout:
             low, high = np.zeros(self.main_size, np.float32), np.ones(self.main_size, np.float32)
         else:
             low, high = np.tile(POSITION_LOW, self.num_vertices), np.tile(POSITION_HIGH, self.num_vertices)
-        g_low = np.concatenate([POSITION_LOW, [0.0]]).astype(np.float32)
-        g_high = np.concatenate([POSITION_HIGH, [1.0]]).astype(np.float32)
+        g_low = np.concatenate([POSITION_LOW, [0.0], -np.ones(self.goal_dim)]).astype(np.float32)
+        g_high = np.concatenate([POSITION_HIGH, [1.0], np.ones(self.goal_dim)]).astype(np.float32)
         return np.concatenate([low, g_low]), np.concatenate([high, g_high])
 
     def split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        """Named views of ``obs (..., size)``: ``mesh (..., V, 3)`` or ``depth (..., H, W)``; ``gripper (..., 4)``."""
+        """Named views of ``obs (..., size)``: ``mesh (..., V, 3)`` or ``depth (..., H, W)``; ``gripper (..., 4)``;
+        ``goal (..., goal_dim)`` when the task has one."""
         obs = np.asarray(obs)
         if obs.shape[-1] != self.size:
             raise ValueError(f"observation has {obs.shape[-1]} entries; the {self.obs_mode} layout has {self.size}")
         lead, main = obs.shape[:-1], obs[..., :self.main_size]
-        out = {"gripper": obs[..., self.main_size:]}
+        out = {"gripper": obs[..., self.main_size:self.main_size + GRIPPER_DIM]}
+        if self.goal_dim:
+            out["goal"] = obs[..., self.main_size + GRIPPER_DIM:]
         if self.obs_mode == "depth":
             out["depth"] = main.reshape(*lead, *self.image_size)
         else:
@@ -94,22 +105,18 @@ class ObservationLayout:
         return out
 
 
-def move_smooth(sim: ClothSim, gripper: int, target: np.ndarray, max_speed: float) -> float:
-    """Move ``gripper`` to ``target`` (m) on a minimum-jerk profile peaking at ``max_speed`` (m/s).
-
-    Starting and stopping smoothly makes the hanging cloth swing far less than a constant speed.
-    Returns the simulated time (s).
-    """
-    return sim.move({gripper: target}, max_speed, smooth=True)
-
-
 class ClothEnv(gym.Env):
-    """Base class of the cloth tasks; see the module docstring. Its arguments are documented in the
-    task classes' Arguments tables (e.g. `cloth_env.envs.cloth_lift.ClothLiftEnv`)."""
+    """The core of the cloth tasks; see the module docstring. Its arguments are documented in the task
+    classes' Arguments tables (e.g. `cloth_env.envs.cloth_lift.ClothLiftEnv`); a task passes its
+    ``action`` mode, the ``max_actions`` an episode may take (None: no limit but the registration's
+    ``max_episode_steps``) and the size of its goal (``goal_dim`` observation entries)."""
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}
+    eval_set = "crumpled"
+    """Which shipped evaluation set ``start_states="eval"`` reads (`cloth_env.envs.start_states.EVAL_SETS`)."""
 
-    def __init__(self, obs_mode: str = "mesh_estimated", render_mode: str | None = None,
+    def __init__(self, action: ActionMode, max_actions: int | None = None, goal_dim: int = 0,
+                 obs_mode: str = "mesh_estimated", render_mode: str | None = None,
                  checkpoint: str | os.PathLike | None = None, scene: SceneConfig | dict | None = None,
                  start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
                  start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
@@ -130,13 +137,20 @@ class ClothEnv(gym.Env):
         self.scene = scene or SceneConfig()
         cloth, cam = self.scene.cloth, self.scene.camera
         self.sim = ClothSim(self.scene)
-        self.layout = ObservationLayout(obs_mode, cloth.num_vertices, (cam.height, cam.width))
+        self.layout = ObservationLayout(obs_mode, cloth.num_vertices, (cam.height, cam.width), goal_dim)
         low, high = self.layout.bounds()
         self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.action = action
+        self.action_mode = action.name
+        self.action_space = action.space
+        self.max_actions = max_actions
+        self.metadata = {**self.metadata, "render_fps": action.render_fps(cloth.timestep)}
         self.estimator = (EstimatorAdapter(checkpoint, cloth.grid_n, (cam.height, cam.width), cloth.side,
                                            torch_threads, camera_model(cam))
                           if obs_mode == "mesh_estimated" else None)
         generator = replace(start_generator or GeneratorConfig(), scene=self.scene)
+        if isinstance(start_states, str) and start_states == "eval":
+            start_states = EVAL_SETS[self.eval_set]
         self.start_states = StartStates(start_states, generator, start_pool_size, start_pool_seed, cloth.num_vertices)
         self.start_yaw = bool(start_yaw)
         self.start_index = -1
@@ -146,14 +160,39 @@ class ClothEnv(gym.Env):
         self._render_camera: DepthCamera | None = None
         self.timings: dict[str, float] = defaultdict(float)
         """Wall seconds spent in ``physics``, ``render`` (observation depth), ``estimate`` and ``start_state``."""
+        self._actions, self._needs_reset, self._last_obs = 0, True, None
 
     # ------------------------------------------------------------------ task hooks
-    def gripper_state(self) -> np.ndarray:
-        """``(4,)``: gripper x, y, z (m) and holding (0/1); tasks override this."""
-        return np.array([0.0, 0.0, self.sim.gripper_positions()[0, 2], 0.0], dtype=np.float32)
+    def score(self) -> float:
+        """The task's score of the current state (``info["score"]``)."""
+        raise NotImplementedError
+
+    def is_success(self, score: float) -> bool:
+        """Whether ``score`` completes the task (the episode then terminates)."""
+        raise NotImplementedError
+
+    def rewards(self, score: float, success: bool) -> dict[str, float]:
+        """The step's reward terms (``reward_*``, in ``info``); the reward is their sum."""
+        raise NotImplementedError
+
+    def task_info(self, score: float) -> dict[str, Any]:
+        """The task's own ``info`` entries for a state of score ``score``."""
+        return {}
+
+    def unstable_score(self) -> float:
+        """The score reported when the simulation became unstable (default: the last one)."""
+        return self._last_score
 
     def reset_task(self) -> None:
         """Called by `reset` after the cloth is placed, before the first observation."""
+
+    def goal(self) -> np.ndarray:
+        """``(goal_dim,)`` float32 in [-1, 1]: the episode's goal in the observation (none by default)."""
+        return np.zeros(0, dtype=np.float32)
+
+    def gripper_state(self) -> np.ndarray:
+        """``(4,)``: gripper x, y, z (m) and holding (0/1), as the action mode reports it."""
+        return self.action.gripper_state(self)
 
     # ------------------------------------------------------------------ episode
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -182,8 +221,52 @@ class ClothEnv(gym.Env):
             if options.get("yaw") is not None:
                 yaw = float(options["yaw"])
             self.sim.set_state(rotate_about_centroid(vertices, yaw))
+        self.action.reset(self)
+        self._actions, self._needs_reset = 0, False
         self.reset_task()
-        return self.observe(), {"start_index": self.start_index}
+        obs = self.observe()
+        self._last_obs, self._last_score = obs, self.score()
+        return obs, {"start_index": self.start_index, "score": self._last_score, **self.task_info(self._last_score)}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Run one action (see the task's Action Space); ``(obs, reward, terminated, truncated, info)``.
+
+        Raises:
+            ValueError: the action has the wrong shape or a non-finite entry (out-of-range entries are
+                clipped to [-1, 1] and ``info["action_clipped"]`` says so).
+            RuntimeError: the episode has ended (or never started): call `reset`.
+        """
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step(): the episode has not started or has ended (an unstable "
+                               "simulation must be reset)")
+        action, clipped = self.action.check(action)
+        self._actions += 1
+        outcome = None
+        try:
+            with self._timer("physics"):
+                outcome = self.action.apply(self, action)
+        except SimulationUnstableError:
+            self._needs_reset = True
+            score = self.unstable_score()
+            info = self._info(score, False, -1, clipped, unstable=True)
+            return self._last_obs.copy(), float(sum(info[k] for k in self._reward_keys)), False, True, info
+        score = outcome.score if outcome.score is not None else self.score()
+        success = self.is_success(score)
+        info = self._info(score, success, outcome.vertex, clipped)
+        reward = sum(info[k] for k in self._reward_keys)
+        truncated = not success and self.max_actions is not None and self._actions >= self.max_actions
+        self._needs_reset = success or truncated
+        obs = self.observe()
+        self._last_obs, self._last_score = obs, score
+        return obs, float(reward), bool(success), bool(truncated), info
+
+    def _info(self, score: float, success: bool, vertex: int, clipped: bool, unstable: bool = False
+              ) -> dict[str, Any]:
+        rewards = self.rewards(score, success)
+        self._reward_keys = tuple(rewards)
+        return {**self.task_info(score), "score": float(score), "is_success": bool(success), **rewards,
+                "sim_unstable": unstable, "attempt": self.action.grasps, "grasped_vertex": int(vertex),
+                "action_clipped": clipped}
 
     def observe(self) -> np.ndarray:
         """The observation of the current state (float32, inside ``observation_space``)."""
@@ -203,7 +286,7 @@ class ClothEnv(gym.Env):
             main = np.clip(main, POSITION_LOW, POSITION_HIGH)
         gripper = self.gripper_state().astype(np.float32)
         gripper[:3] = np.clip(gripper[:3], POSITION_LOW, POSITION_HIGH)
-        obs = np.concatenate([main.ravel(), gripper]).astype(np.float32)
+        obs = np.concatenate([main.ravel(), gripper, self.goal()]).astype(np.float32)
         return np.clip(obs, self.observation_space.low, self.observation_space.high)
 
     def depth_image(self) -> np.ndarray:

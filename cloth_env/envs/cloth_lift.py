@@ -6,13 +6,12 @@ import os
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import EzPickle
 
 from cloth_env.data.generator import GeneratorConfig
-from cloth_env.envs.base import ClothEnv, move_smooth
+from cloth_env.envs.actions import Picker, PickLift
+from cloth_env.envs.base import ClothEnv
 from cloth_env.sim.config import SceneConfig
-from cloth_env.sim.simulator import SimulationUnstableError
 
 ACTION_MODES = ("pick_lift", "picker")
 
@@ -197,154 +196,49 @@ class ClothLiftEnv(ClothEnv, EzPickle):
             raise ValueError(f"need 0 < lift_threshold < height_cap and success_threshold in (0, 1], got "
                              f"lift_threshold={lift_threshold}, height_cap={height_cap}, "
                              f"success_threshold={success_threshold}")
-        super().__init__(obs_mode=obs_mode, render_mode=render_mode, checkpoint=checkpoint, scene=scene,
-                         start_states=start_states, start_pool_size=start_pool_size,
+        for name in ("height_cap", "lift_threshold", "success_threshold", "time_penalty", "success_bonus"):
+            setattr(self, name, float(arguments[name]))
+        self.max_attempts, self.pick_workspace = int(max_attempts), float(pick_workspace)
+        self.lifter = PickLift(float(pick_workspace), self.height_cap, float(lift_speed), float(hold_min_time),
+                               float(hold_max_time), float(hold_speed_tol), float(release_height),
+                               float(settle_max_time), float(settle_speed_tol), self.lift_threshold)
+        """The ``pick_lift`` physics (also used by `lift_vertex` in ``picker`` mode)."""
+        if action_mode == "pick_lift":
+            action, max_actions = self.lifter, self.max_attempts
+        else:
+            action = Picker(float(picker_step), int(picker_substeps), float(pick_workspace), self.height_cap,
+                            float(grasp_reach))
+            max_actions = None
+        super().__init__(action, max_actions, obs_mode=obs_mode, render_mode=render_mode, checkpoint=checkpoint,
+                         scene=scene, start_states=start_states, start_pool_size=start_pool_size,
                          start_pool_seed=start_pool_seed, start_yaw=start_yaw, start_generator=start_generator,
                          render_width=render_width, render_height=render_height, torch_threads=torch_threads,
                          depth_noise_std=depth_noise_std)
-        self.action_mode = action_mode
-        for name in ("height_cap", "pick_workspace", "lift_speed", "release_height", "hold_min_time", "hold_max_time",
-                     "hold_speed_tol", "settle_max_time", "settle_speed_tol", "lift_threshold", "success_threshold",
-                     "time_penalty", "success_bonus", "picker_step", "grasp_reach"):
-            setattr(self, name, float(arguments[name]))
-        self.max_attempts, self.picker_substeps = int(max_attempts), int(picker_substeps)
-        dim = 2 if action_mode == "pick_lift" else 4
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(dim,), dtype=np.float32)
-        dt = self.sim.cloth.timestep
-        # one frame per attempt (shown for 0.5 s) / per picker step (real time)
-        fps = 2 if action_mode == "pick_lift" else 1.0 / (picker_substeps * dt)
-        self.metadata = {**self.metadata, "render_fps": fps}
-        self.home = np.array([0.0, 0.0, self.height_cap])
-        self._picker = self.home.copy()
-        self._attempts, self._needs_reset, self._last_obs = 0, True, None
+        self.home = self.lifter.home
 
-    # ------------------------------------------------------------------ gymnasium API
-    def reset_task(self) -> None:
-        self._picker = self.home.copy()
-        self._attempts, self._needs_reset = 0, False
+    # ------------------------------------------------------------------ task
+    def score(self) -> float:
+        """The lifted fraction (above ``lift_threshold``)."""
+        return self.lifted_fraction(self.lift_threshold)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = super().reset(seed=seed, options=options)
-        self._last_obs = obs
-        info["lifted_fraction"] = self.lifted_fraction(self.lift_threshold)
-        return obs, info
+    def is_success(self, score: float) -> bool:
+        return score >= self.success_threshold
 
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if self._needs_reset:
-            raise RuntimeError("call reset() before step(): the episode has not started or has ended (an unstable "
-                               "simulation must be reset)")
-        action, clipped = self._check_action(action)
-        vertex = -1
-        try:
-            with self._timer("physics"):
-                if self.action_mode == "pick_lift":
-                    vertex, lifted = self._pick_lift(action)
-                else:
-                    vertex, lifted = self._picker_move(action)
-        except SimulationUnstableError:
-            self._needs_reset = True
-            info = self._info(0.0, False, vertex, clipped, unstable=True)  # nothing counts as lifted
-            return self._last_obs.copy(), -self.time_penalty, False, True, info
-        success = lifted >= self.success_threshold
-        info = self._info(lifted, success, vertex, clipped)
-        reward = info["reward_lifted"] + info["reward_time"] + info["reward_success"]
-        truncated = self.action_mode == "pick_lift" and not success and self._attempts >= self.max_attempts
-        self._needs_reset = success or truncated
-        obs = self.observe()
-        self._last_obs = obs
-        return obs, float(reward), bool(success), bool(truncated), info
+    def rewards(self, score: float, success: bool) -> dict[str, float]:
+        return {"reward_lifted": float(score), "reward_time": -self.time_penalty,
+                "reward_success": self.success_bonus if success else 0.0}
 
-    def gripper_state(self) -> np.ndarray:
-        holding = len(self.sim.grasped[0]) > 0
-        if self.action_mode == "picker":
-            position = self._picker
-        else:
-            position = self.sim.gripper_positions()[0] if holding else self.home
-        return np.array([*position, float(holding)], dtype=np.float32)
+    def task_info(self, score: float) -> dict[str, Any]:
+        return {"lifted_fraction": float(score)}
 
-    # ------------------------------------------------------------------ pick_lift
+    def unstable_score(self) -> float:
+        return 0.0  # nothing counts as lifted
+
     def lift_vertex(self, vertex: int) -> float:
         """Grasp ``vertex``, lift it to ``height_cap``, hold until the swing settles; return the lifted fraction.
 
         The physics of one ``pick_lift`` attempt up to its score (it does not release; `step` does, after a
         failure). Public for calibration (`cloth_env.envs.calibrate`) and tests.
         """
-        self._attempts += 1
-        self.sim.grasp_vertex(0, vertex)
-        x, y, _ = self.sim.vertices()[vertex]
-        move_smooth(self.sim, 0, np.array([x, y, self.height_cap]), self.lift_speed)
-        chunk = max(1, int(round(0.05 / self.sim.cloth.timestep)))
-        elapsed, previous, before = 0.0, -1.0, self.sim.vertices()
-        while elapsed < self.hold_max_time - 1e-9:
-            self.sim.step(chunk)
-            elapsed += chunk * self.sim.cloth.timestep
-            now = self.sim.vertices()
-            lifted = float((now[:, 2] > self.lift_threshold).mean())
-            speed = float(np.abs(now - before).max()) / (chunk * self.sim.cloth.timestep)
-            if elapsed >= self.hold_min_time - 1e-9 and lifted == previous and speed < self.hold_speed_tol:
-                break
-            previous, before = lifted, now
-        return self.lifted_fraction(self.lift_threshold)
-
-    def _pick_lift(self, action: np.ndarray) -> tuple[int, float]:
-        vertex = self.sim.vertex_at(action * self.pick_workspace)
-        lifted = self.lift_vertex(vertex)
-        if lifted < self.success_threshold:
-            position = self.sim.gripper_positions()[0]
-            if self.release_height < position[2]:
-                move_smooth(self.sim, 0, np.array([position[0], position[1], self.release_height]), self.lift_speed)
-            self.sim.release(0)
-            if self.settle_max_time > 0:
-                self.sim.settle(self.settle_max_time, self.settle_speed_tol)
-        return vertex, lifted
-
-    # ------------------------------------------------------------------ picker
-    def _picker_move(self, action: np.ndarray) -> tuple[int, float]:
-        sim, vertex = self.sim, -1
-        holding = len(sim.grasped[0]) > 0
-        if action[3] <= 0 and holding:
-            sim.release(0)
-        elif action[3] > 0 and not holding:
-            candidate = sim.vertex_at(self._picker[:2])
-            v = sim.vertices()[candidate]
-            near = np.linalg.norm(v[:2] - self._picker[:2]) <= sim.cloth.grasp_radius + 1e-9
-            if near and self._picker[2] - v[2] <= self.grasp_reach:
-                self._attempts += 1
-                vertex = sim.grasp_vertex(0, candidate)
-                self._picker = v.astype(np.float64)
-        lo = np.array([-self.pick_workspace, -self.pick_workspace, 0.0])
-        hi = np.array([self.pick_workspace, self.pick_workspace, self.height_cap])
-        start = self._picker.copy()
-        target = np.clip(start + action[:3] * self.picker_step, lo, hi)
-        if len(sim.grasped[0]) > 0:
-            for k in range(1, self.picker_substeps + 1):
-                sim.move({0: start + (target - start) * (k / self.picker_substeps)}, speed=1e9)
-        else:
-            sim.step(self.picker_substeps)
-        self._picker = target
-        return vertex, self.lifted_fraction(self.lift_threshold)
-
-    # ------------------------------------------------------------------ helpers
-    def _check_action(self, action: Any) -> tuple[np.ndarray, bool]:
-        shape = self.action_space.shape
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"action must be a float array of shape {shape} in [-1, 1] ({self.action_mode} mode), "
-                             f"got {action!r}") from err
-        if a.shape != shape:
-            raise ValueError(f"action must have shape {shape} ({self.action_mode} mode: "
-                             f"{'pick x, y' if self.action_mode == 'pick_lift' else 'dx, dy, dz, grasp'}, each in "
-                             f"[-1, 1]), got shape {a.shape}")
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {a.tolist()}: expected {shape} floats in [-1, 1]")
-        clipped = np.clip(a, -1.0, 1.0)
-        return clipped, bool((clipped != a).any())
-
-    def _info(self, lifted: float, success: bool, vertex: int, clipped: bool, unstable: bool = False
-              ) -> dict[str, Any]:
-        return {"lifted_fraction": float(lifted), "is_success": bool(success), "reward_lifted": float(lifted),
-                "reward_time": -self.time_penalty,
-                "reward_success": self.success_bonus if success else 0.0, "sim_unstable": unstable,
-                "attempt": self._attempts, "grasped_vertex": int(vertex), "action_clipped": clipped}
+        self.lifter.lift_vertex(self.sim, vertex)
+        return self.score()

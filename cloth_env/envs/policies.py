@@ -1,9 +1,12 @@
-"""Policies for ``ClothLift-v0`` and a seeded evaluation loop.
+"""Policies for the cloth tasks and a seeded evaluation loop.
 
 A policy is a callable ``policy(obs) -> action`` for one environment (policies that keep state also have
 ``reset(seed)``). `make_policy` builds one from a name or an SB3 model path:
 
 - ``random``: uniform actions from the action space, seeded;
+- ``scripted``: the task's scripted policy, reading the mesh in the observation (the oracle on ``mesh_true``,
+  the estimator's view on ``mesh_estimated``): ``centre_estimated`` on ``ClothLift-v0``, `FlattenPolicy` on
+  ``ClothFlatten-v0``, `FoldPolicy` on ``ClothFold-v0``;
 - ``centre_estimated``: pick at the centre vertex (row n // 2, col n // 2) of the mesh in the observation:
   the estimated centre with ``obs_mode="mesh_estimated"`` (the true one with ``mesh_true``);
 - ``centre_true``: pick at the simulator's true centre vertex (privileged; the upper bound of the task);
@@ -22,7 +25,7 @@ from typing import Any, Callable, Sequence
 import gymnasium as gym
 import numpy as np
 
-POLICY_NAMES = ("random", "centre_estimated", "centre_true")
+POLICY_NAMES = ("random", "scripted", "centre_estimated", "centre_true")
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
@@ -84,6 +87,119 @@ class TrueCentrePolicy:
         return _pick_action(self.env.sim.vertices()[self.centre, :2], self.env.pick_workspace)
 
 
+def fit_flat(mesh: np.ndarray, template_xy: np.ndarray, max_shift: float) -> np.ndarray:
+    """``(V, 2)``: where a flat cloth fitted to ``mesh (V, 3)`` would put each vertex.
+
+    The template's xy ``(V, 2)`` is turned (or mirrored: a cloth may lie upside down) and moved by the
+    least-squares 2D rigid fit to the mesh's xy (Kabsch); its centre is then pulled to within ``max_shift``
+    (m) of the table's centre, so that the spread cloth stays in reach and in view.
+    """
+    x = np.asarray(mesh, dtype=np.float64)[:, :2]
+    p = np.asarray(template_xy, dtype=np.float64)
+    pc, xc = p - p.mean(0), x - x.mean(0)
+    u, _, vt = np.linalg.svd(pc.T @ xc)
+    rotation = u @ vt  # the orthogonal Procrustes solution, mirror images allowed: pc @ rotation ~ xc
+    centre = x.mean(0)
+    norm = float(np.linalg.norm(centre))
+    if norm > max_shift:
+        centre = centre * (max_shift / norm)
+    return pc @ rotation + centre
+
+
+def top_vertices(mesh: np.ndarray, radius: float) -> np.ndarray:
+    """``(V,)`` bool: vertices that a grasp at their own xy would take (none higher within ``radius`` m)."""
+    v = np.asarray(mesh, dtype=np.float64)
+    d = np.linalg.norm(v[:, None, :2] - v[None, :, :2], axis=-1)
+    higher = (d <= radius) & (v[None, :, 2] > v[:, None, 2] + 1e-4)
+    return ~higher.any(axis=1)
+
+
+def _mesh_env(env: gym.Env, policy: str, env_class: str) -> Any:
+    unwrapped = env.unwrapped
+    if type(unwrapped).__name__ != env_class or unwrapped.action_mode != "pick_place":
+        raise ValueError(f"the {policy} policy needs {env_class} in action_mode 'pick_place', got "
+                         f"{type(unwrapped).__name__} in {getattr(unwrapped, 'action_mode', None)!r}")
+    if unwrapped.obs_mode not in ("mesh_estimated", "mesh_true"):
+        raise ValueError(f"the {policy} policy reads the mesh from the observation: it needs obs_mode "
+                         f"'mesh_estimated' or 'mesh_true', got {unwrapped.obs_mode!r}")
+    return unwrapped
+
+
+class FlattenPolicy:
+    """``ClothFlatten-v0``: pick the vertex farthest from where a flat cloth fitted to the observed mesh puts
+    it (among the vertices a grasp can take: nothing higher within the grasp radius), place it there.
+
+    Works on the observation's mesh alone, so ``mesh_true`` gives the oracle and ``mesh_estimated`` the
+    estimator's cost. ``max_shift`` (m): how far from the table's centre the fitted cloth may lie.
+    """
+
+    def __init__(self, env: gym.Env, max_shift: float = 0.05):
+        unwrapped = _mesh_env(env, "scripted flatten", "ClothFlattenEnv")
+        cloth = unwrapped.scene.cloth
+        t = np.linspace(-cloth.side / 2, cloth.side / 2, cloth.grid_n)
+        gx, gy = np.meshgrid(t, t, indexing="ij")
+        self.template = np.stack([gx.ravel(), gy.ravel()], axis=1)
+        self.layout, self.radius = unwrapped.layout, cloth.grasp_radius
+        self.workspace, self.max_shift = unwrapped.action.workspace, max_shift
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        mesh = self.layout.split(obs)["mesh"]
+        target = fit_flat(mesh, self.template, self.max_shift)
+        gap = np.linalg.norm(target - mesh[:, :2], axis=1)
+        gap[~top_vertices(mesh, self.radius)] = -1.0
+        i = int(np.argmax(gap))
+        return np.concatenate([_pick_action(mesh[i, :2], self.workspace), _pick_action(target[i], self.workspace)])
+
+
+class FoldPolicy:
+    """``ClothFold-v0``: fold the half on one side of the goal line onto the other, corners first.
+
+    From the observation alone: the fold line is the one of `cloth_env.envs.cloth_fold.FOLD_LINES` whose
+    direction on the observed mesh is closest to the goal's, and the moving half is ``fold_halves(...)[0]``.
+    The first actions carry the moving half's outer corners onto their partners (two for a mid-line, one for
+    the diagonal); each later one carries whichever of those corners and the outer edges' midpoints is
+    farthest from its partner. Call `reset` at every episode start (`make_policy`'s users do).
+    """
+
+    def __init__(self, env: gym.Env):
+        from cloth_env.envs.cloth_fold import FOLD_LINES, fold_halves
+
+        unwrapped = _mesh_env(env, "scripted fold", "ClothFoldEnv")
+        n = unwrapped.scene.cloth.grid_n
+        self.n, self.layout, self.workspace = n, unwrapped.layout, unwrapped.action.workspace
+        self.lines = FOLD_LINES
+        m = n // 2
+        corners = {"mid_row": [(0, 0), (0, n - 1)], "mid_col": [(0, 0), (n - 1, 0)], "diagonal": [(n - 1, 0)]}
+        midpoints = {"mid_row": [(0, m)], "mid_col": [(m, 0)], "diagonal": [(n - 1, m), (m, 0)]}
+        self.corners, self.handles = {}, {}
+        for line in FOLD_LINES:
+            a, b = fold_halves(n, line)
+            partner = dict(zip(a.tolist(), b.tolist()))
+            self.corners[line] = [(r * n + c, partner[r * n + c]) for r, c in corners[line]]
+            self.handles[line] = self.corners[line] + [(r * n + c, partner[r * n + c]) for r, c in midpoints[line]]
+        self.steps = 0
+
+    def reset(self, seed: int | None = None) -> None:
+        self.steps = 0
+
+    def line_of(self, mesh: np.ndarray, goal: np.ndarray) -> str:
+        """The fold line whose direction on ``mesh`` is closest to ``goal`` ``(2,)``."""
+        from cloth_env.envs.cloth_fold import line_direction
+
+        return max(self.lines, key=lambda line: abs(float(line_direction(mesh, self.n, line) @ goal)))
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        parts = self.layout.split(obs)
+        mesh, goal = parts["mesh"], parts["goal"]
+        line = self.line_of(mesh, goal)
+        if self.steps < len(self.corners[line]):
+            i, j = self.corners[line][self.steps]
+        else:
+            i, j = max(self.handles[line], key=lambda h: float(np.linalg.norm(mesh[h[0]] - mesh[h[1]])))
+        self.steps += 1
+        return np.concatenate([_pick_action(mesh[i, :2], self.workspace), _pick_action(mesh[j, :2], self.workspace)])
+
+
 NORMALIZE_FILE = "vecnormalize.pkl"
 """Name of the ``VecNormalize`` statistics file beside an SB3 model (``VecNormalize.save``)."""
 
@@ -137,6 +253,13 @@ def make_policy(spec: str, env: gym.Env, seed: int | None = None) -> Policy:
     """The policy named ``spec`` (see the module docstring) or the SB3 model at path ``spec``."""
     if spec == "random":
         return RandomPolicy(env.action_space, seed)
+    if spec == "scripted":  # the task's scripted policy, on the observation's mesh
+        name = type(env.unwrapped).__name__
+        scripted = {"ClothLiftEnv": EstimatedCentrePolicy, "ClothFlattenEnv": FlattenPolicy,
+                    "ClothFoldEnv": FoldPolicy}
+        if name not in scripted:
+            raise ValueError(f"no scripted policy for {name}; valid tasks are {sorted(scripted)}")
+        return scripted[name](env)
     if spec == "centre_estimated":
         return EstimatedCentrePolicy(env)
     if spec == "centre_true":

@@ -16,6 +16,10 @@ cached on disk. The ``start_states`` argument of the environments chooses the so
   atomically, so parallel workers can share one cache. Fill it ahead of time with
   ``python -m cloth_env.envs.start_states --count 200 --workers 2``; delete the directory to drop it.
 - ``"generate"``: no pool: a new sequence for every reset, seeded from the environment's seeded RNG.
+- ``"flat"``: a flat cloth with small wrinkles, moved up to ``FLAT_OFFSET`` on the table (`flat_start_state`),
+  drawn from the environment's seeded RNG at every reset (it costs about a simulated second).
+- ``"eval"``: the task's shipped evaluation states (`EVAL_SETS`), compact state stores in ``assets/start_states``
+  (committed, so an evaluation never builds a pool and reads the same states on every machine).
 - a path: a dataset directory written by ``clothlift generate`` or ``clothlift collect`` (its vertices), or
   a ``.npy`` / ``.npz`` file holding ``(N, V, 3)`` float32 vertices (key ``vertices`` in an ``.npz``).
 """
@@ -37,9 +41,15 @@ from cloth_env.data.shard_pool import worker_initargs
 from cloth_env.sim.camera import camera_model
 from cloth_env.sim.config import SceneConfig
 from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
+from estimator.dataset.states import save_states
 from estimator.files import cache_root
 
-SOURCES = ("cache", "generate")
+SOURCES = ("cache", "generate", "flat", "eval")
+FLAT_OFFSET = 0.05
+"""Largest move (m) of a ``"flat"`` start state from the table's centre, in x and in y."""
+EVAL_DIR = Path(__file__).resolve().parents[2] / "assets" / "start_states"
+EVAL_SETS = {"crumpled": EVAL_DIR / "crumpled_eval", "flat": EVAL_DIR / "flat_eval"}
+"""The shipped evaluation start states (state stores): ``crumpled`` (lift, flatten) and ``flat`` (fold)."""
 CACHE_VERSION = 2
 GENERATION_TRIES = 5
 """Sequences tried (with derived seeds) before a start state is given up as unstable."""
@@ -65,10 +75,40 @@ def generate_start_state(sim: ClothSim, config: GeneratorConfig, seed: list[int]
     raise SimulationUnstableError(f"start state {base} made the simulation unstable {GENERATION_TRIES} times")
 
 
+def flat_start_state(sim: ClothSim, rng: np.random.Generator, max_offset: float = FLAT_OFFSET) -> np.ndarray:
+    """A flat cloth with small wrinkles, moved by up to ``max_offset`` (m) in x and y; ``(V, 3)`` float32.
+
+    The flat grid is pushed together by up to 3 % along a random direction, the excess length raised in 1 to
+    3 waves across it (so the edges start near rest length), and settles for at most a simulated second: a
+    cloth laid down by hand.
+    """
+    sim.reset()
+    v = sim.vertices().astype(np.float64)
+    angle = rng.uniform(0.0, np.pi)
+    u = np.array([np.cos(angle), np.sin(angle)])
+    along = v[:, :2] @ u
+    squeeze = rng.uniform(0.0, 0.03)
+    waves = rng.integers(1, 4)
+    side = sim.cloth.side
+    v[:, :2] -= squeeze * along[:, None] * u[None, :]
+    # a sin^2 profile of k waves and amplitude a adds about (pi a k)^2 / (4 L) of length over L
+    amplitude = 2 * side * np.sqrt(squeeze) / (np.pi * waves)
+    v[:, 2] += amplitude * np.sin(np.pi * waves * (along / side + 0.5)) ** 2
+    v[:, :2] += rng.uniform(-max_offset, max_offset, 2)
+    sim.set_state(v)
+    sim.settle(1.0, 0.02)
+    return sim.vertices()
+
+
 def load_vertices(path: str | os.PathLike, num_vertices: int) -> np.ndarray:
-    """``(N, V, 3)`` float32 vertices from a dataset directory or a ``.npy`` / ``.npz`` file, checked."""
+    """``(N, V, 3)`` float32 vertices from a dataset directory, a state store (`estimator.dataset.states`) or a
+    ``.npy`` / ``.npz`` file, checked."""
     path = Path(path)
-    if path.is_dir():
+    if path.is_dir() and (path / "states.json").is_file():
+        from estimator.dataset.states import open_states
+
+        vertices = open_states(path).vertices
+    elif path.is_dir():
         from estimator.dataset.storage import read_manifest, read_shard
 
         manifest = read_manifest(path)
@@ -110,9 +150,12 @@ class StartStates:
             if pool_size < 1:
                 raise ValueError(f"start_pool_size must be at least 1, got {pool_size}")
             self.pool_size: int | None = int(pool_size)
-        elif source == "generate":
+        elif source in ("generate", "flat"):
             self.pool_size = None
         else:
+            if source == "eval":
+                raise ValueError("start_states='eval' names a task's shipped set: pass the path of one of "
+                                 f"{sorted(EVAL_SETS)} (cloth_env.envs.start_states.EVAL_SETS)")
             self._vertices = load_vertices(source, num_vertices or generator.scene.cloth.num_vertices)
             self.pool_size = len(self._vertices)
 
@@ -129,7 +172,7 @@ class StartStates:
     def state(self, sim: ClothSim, index: int) -> np.ndarray:
         """Pool state ``index``: ``(V, 3)`` float32 metres (generated and cached on first use)."""
         if self.pool_size is None:
-            raise ValueError("start_states='generate' has no pool to index; use a 'cache' or path source")
+            raise ValueError(f"start_states={self.source!r} has no pool to index; use a 'cache' or path source")
         if not 0 <= index < self.pool_size:
             raise ValueError(f"start index must be in [0, {self.pool_size}), got {index}")
         if self._vertices is not None:
@@ -148,6 +191,8 @@ class StartStates:
 
     def draw(self, sim: ClothSim, rng: np.random.Generator) -> tuple[np.ndarray, int]:
         """A start state drawn with ``rng``: ``((V, 3) float32, pool index or -1 for 'generate')``."""
+        if self.source == "flat":
+            return flat_start_state(sim, rng), -1
         if self.pool_size is None:
             return generate_start_state(sim, self.generator, [int(s) for s in rng.integers(2**62, size=2)]), -1
         index = int(rng.integers(self.pool_size))
@@ -164,6 +209,15 @@ class StartStates:
         tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.npy")
         np.save(tmp, state.astype(np.float32))
         os.replace(tmp, path)
+
+
+def write_flat_set(out: str | os.PathLike, count: int = 50, seed: int = 0, scene: SceneConfig | None = None) -> Path:
+    """Write ``count`` `flat_start_state` states (state ``i`` seeded by ``(seed, i)``) as a state store ``out``."""
+    sim = ClothSim(scene or SceneConfig())
+    states = np.stack([flat_start_state(sim, np.random.default_rng([seed, i])) for i in range(count)])
+    save_states(out, states, {"name": "cloth_env.envs.start_states.flat_start_state", "seed": seed,
+                              "cloth": asdict(sim.cloth)})
+    return Path(out)
 
 
 def _fill(job: tuple[GeneratorConfig, int, int, int]) -> int:
@@ -200,8 +254,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--pool-seed", type=int, default=0, help="the envs' start_pool_seed")
     parser.add_argument("--grid", type=int, default=21, help="vertices per cloth side")
     parser.add_argument("--workers", type=int, default=1, help="parallel processes")
+    parser.add_argument("--flat-set", metavar="OUT", help="instead: write --count flat states (seed --pool-seed) "
+                        "as a state store, like the shipped flat evaluation set")
     args = parser.parse_args(argv)
     from cloth_env.sim.config import ClothConfig
+
+    if args.flat_set:
+        print(write_flat_set(args.flat_set, args.count, args.pool_seed, SceneConfig(cloth=ClothConfig(grid_n=args.grid))))
+        return 0
 
     print(fill_cache(args.count, args.pool_seed, SceneConfig(cloth=ClothConfig(grid_n=args.grid)),
                      workers=args.workers))

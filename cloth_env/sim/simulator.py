@@ -116,15 +116,23 @@ class ClothSim:
         self._update_noslip()
         mujoco.mj_forward(self.model, self.data)
 
-    def vertex_at(self, xy: np.ndarray) -> int:
+    def vertex_at(self, xy: np.ndarray, layer: float | None = None) -> int:
         """The grasp vertex for a world (x, y) point (m): the top-most vertex within ``grasp_radius``
-        of it, or the horizontally nearest vertex when none is that close."""
+        of it, or the horizontally nearest vertex when none is that close.
+
+        With ``layer`` (m), the nearest of the vertices within ``grasp_radius`` that lie at most ``layer``
+        below the top-most one: a pinch of the top layer at the point, which on a flat cloth is the
+        vertex under the point rather than whichever neighbour a wrinkle lifts a millimetre higher.
+        """
         v = self.vertices()
         dist = np.linalg.norm(v[:, :2] - np.asarray(xy, dtype=np.float32)[None, :2], axis=1)
         near = np.flatnonzero(dist <= self.cloth.grasp_radius)
         if len(near) == 0:
             return int(np.argmin(dist))
-        return int(near[np.argmax(v[near, 2])])
+        if layer is None:
+            return int(near[np.argmax(v[near, 2])])
+        top = near[v[near, 2] >= v[near, 2].max() - layer]
+        return int(top[np.argmin(dist[top])])
 
     def grid_neighbours(self, vertex: int) -> np.ndarray:
         """The vertex and its (up to 8) grid neighbours, ``(K,)`` int64 indices."""

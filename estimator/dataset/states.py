@@ -129,6 +129,31 @@ def compact_dataset(source: str | os.PathLike, out: str | os.PathLike) -> dict[s
     return index
 
 
+def save_states(directory: str | os.PathLike, vertices: np.ndarray, source: dict[str, Any]) -> dict[str, Any]:
+    """Write ``vertices (N, V, 3)`` metres as a one-shard state store made by something other than
+    `compact_dataset` (``source`` says what: a name and its seed, recorded in ``states.json``).
+
+    Such a store has no generator config: it can be read (`open_states`) and placed, not split or grown.
+    Refuses to overwrite a store.
+    """
+    directory = Path(directory)
+    if (directory / STATES_NAME).exists():
+        raise ValueError(f"{directory} already holds a state store; write into another directory")
+    vertices = np.asarray(vertices, dtype=np.float32)
+    n, v = len(vertices), vertices.shape[1]
+    grid_n = int(round(np.sqrt(v)))
+    directory.mkdir(parents=True, exist_ok=True)
+    name = states_shard_name(0)
+    write_states_shard(directory / name, {"vertex_deltas": encode_vertices(vertices, grid_n),
+                                          "action": np.full((n, 2, 5), np.nan, np.float32),
+                                          "sequence": np.arange(n), "step": np.zeros(n, np.int64)})
+    index = {"format_version": FORMAT_VERSION, "seed": source.get("seed"), "generator": None, "grid_n": grid_n,
+             "quantum_m": QUANTUM, "shard_size": n, "source": source, "num_states": n,
+             "shards": [{"index": 0, "file": name, "samples": n, "sha256": file_sha256(directory / name)}]}
+    write_json_atomic(directory / STATES_NAME, index)
+    return index
+
+
 def read_states_index(directory: Path) -> dict[str, Any]:
     """A state store's ``states.json``, checked for this format version; `DatasetError` otherwise."""
     path = Path(directory) / STATES_NAME

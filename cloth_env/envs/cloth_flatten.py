@@ -1,0 +1,145 @@
+"""`ClothFlattenEnv` (``ClothFlatten-v0``): spread a crumpled cloth flat on the table."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from gymnasium.utils import EzPickle
+
+from cloth_env.data.generator import GeneratorConfig
+from cloth_env.envs.actions import Picker, PickPlace
+from cloth_env.envs.base import ClothEnv
+from cloth_env.envs.coverage import coverage_ratio
+from cloth_env.sim.config import SceneConfig
+
+ACTION_MODES = ("pick_place", "picker")
+
+
+class ClothFlattenEnv(ClothEnv, EzPickle):
+    """Flatten a crumpled cloth: maximise the table area it covers (SoftGym's ClothFlatten).
+
+    ## Description
+    A square cloth (0.5 m, 21x21 vertices) lies crumpled on the table (a generator start state, as in
+    ``ClothLift-v0``). Pick-and-place actions spread it out. The score is its coverage
+    (`cloth_env.envs.coverage`): the area of the union of the mesh's triangles projected on the table, on a
+    5 mm raster, divided by the flat cloth's area on the same raster (1.0 flat, about 0.5 to 0.8 crumpled).
+    Which part of the cloth lies where decides which pick spreads it, so a mesh state (``mesh_estimated``,
+    ``mesh_true``) helps where a depth image only shows the heap's outline.
+
+    ## Action Space
+    ``action_mode="pick_place"`` (default): ``Box(-1, 1, (4,), float32)``, one pick-and-place per step
+    (`cloth_env.envs.actions.PickPlace`), at most ``max_actions`` (10) per episode.
+
+    | Num | Action                              | Min | Max | Unit                                  |
+    |-----|-------------------------------------|-----|-----|---------------------------------------|
+    | 0-1 | pick point x, y / ``pick_workspace``   | -1  | 1   | x = action * pick_workspace (m)    |
+    | 2-3 | place point x, y / ``pick_workspace``  | -1  | 1   | x = action * pick_workspace (m)    |
+
+    The top layer is grasped at the pick point (the nearest vertex within 3 cm that lies at most a cloth
+    radius below the top-most one there), with its grid neighbours, lifted ``clearance`` (5 cm) above the
+    cloth's highest point, carried to above the place point, lowered to
+    ``place_height`` (3 cm) and released; the cloth settles for at most ``settle_max_time`` (1 s).
+
+    ``action_mode="picker"``: ``Box(-1, 1, (4,), float32)``, a SoftGym-style picker (dx, dy, dz times
+    ``picker_step``, grasp > 0 closes), as in ``ClothLift-v0``; its horizon is the registration's
+    ``max_episode_steps`` (200).
+
+    Out-of-range actions are clipped to [-1, 1] (``info["action_clipped"]``); NaN, infinite or wrongly
+    shaped actions raise ``ValueError``.
+
+    ## Observation Space
+    As in ``ClothLift-v0`` (`cloth_env.envs.base.ObservationLayout`): the mesh (``mesh_estimated``,
+    ``mesh_true``: 441 x 3 world-frame metres, row-major) or the scaled depth image (``depth``), then the
+    gripper x, y, z and holding. In ``pick_place`` mode the gripper is open at its home ``(0, 0, 0.4)``.
+
+    ## Rewards
+    ``reward = reward_coverage``, the step's change of coverage (an episode's return is the final coverage
+    minus the start's). ``info`` holds ``score`` and ``coverage`` (the coverage now), ``start_coverage``,
+    ``normalized_performance`` (SoftGym's ``(c - c_0) / (1 - c_0)``, the denominator at least 0.05),
+    ``is_success`` (coverage >= ``success_coverage``, 0.95), ``sim_unstable``, ``attempt`` (grasps so far),
+    ``grasped_vertex`` and ``action_clipped``.
+
+    ## Starting State
+    A crumpled cloth at rest from the start-state source (``start_states``: the ``"cache"`` pool by
+    default, ``"eval"`` for the shipped evaluation set), turned by a uniform yaw about its centroid.
+
+    ## Episode End
+    - Terminated: ``is_success``.
+    - Truncated: after ``max_actions`` pick-and-places; by ``max_episode_steps`` (200) in ``picker`` mode;
+      when the simulation becomes unstable (``info["sim_unstable"]``, reward 0, previous observation).
+
+    ## Arguments
+    | Parameter            | Type        | Default          | Description                                         |
+    |----------------------|-------------|------------------|-----------------------------------------------------|
+    | ``obs_mode``         | str         | "mesh_estimated" | "mesh_estimated", "mesh_true" or "depth"            |
+    | ``action_mode``      | str         | "pick_place"     | "pick_place" or "picker"                            |
+    | ``render_mode``      | str or None | None             | "rgb_array" or "depth_array"                        |
+    | ``checkpoint``       | path or None| None             | estimator checkpoint (None: the shipped GAT)        |
+    | ``max_actions``      | int         | 10               | pick-and-places per episode                         |
+    | ``pick_workspace``   | float       | 0.5              | pick and place points' range in x and y (m)         |
+    | ``clearance``        | float       | 0.05             | carry height above the cloth's top (m)              |
+    | ``place_height``     | float       | 0.03             | release height (m)                                  |
+    | ``move_speed``       | float       | 1.0              | peak gripper speed (m/s)                            |
+    | ``settle_max_time``  | float       | 1.0              | longest settling after a release (s)                |
+    | ``success_coverage`` | float       | 0.95             | coverage of a success                               |
+    | ``picker_step``      | float       | 0.02             | picker displacement per unit action (m)             |
+    | ``picker_substeps``  | int         | 10               | physics steps per ``picker`` step                   |
+    | ``picker_height``    | float       | 0.3              | highest picker position (m)                         |
+    | ``grasp_reach``      | float       | 0.02             | picker grasps cloth at most this far below (m)      |
+    | ``scene``, ``start_states``, ``start_pool_size``, ``start_pool_seed``, ``start_yaw``, ``start_generator``, |
+    | ``render_width``, ``render_height``, ``torch_threads``, ``depth_noise_std``: as in ``ClothLift-v0``        |
+
+    ## Version History
+    - v0: first version.
+    """
+
+    def __init__(self, obs_mode: str = "mesh_estimated", action_mode: str = "pick_place",
+                 render_mode: str | None = None, checkpoint: str | os.PathLike | None = None, max_actions: int = 10,
+                 pick_workspace: float = 0.5, clearance: float = 0.05, place_height: float = 0.03,
+                 move_speed: float = 1.0, settle_max_time: float = 1.0, success_coverage: float = 0.95,
+                 picker_step: float = 0.02, picker_substeps: int = 10, picker_height: float = 0.3,
+                 grasp_reach: float = 0.02, scene: SceneConfig | dict | None = None,
+                 start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
+                 start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
+                 render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1,
+                 depth_noise_std: float = 0.0):
+        arguments = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+        EzPickle.__init__(self, **arguments)
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"unknown action_mode {action_mode!r}; valid modes are {ACTION_MODES}")
+        if max_actions < 1 or not 0 < success_coverage <= 1.05:
+            raise ValueError(f"need max_actions >= 1 and success_coverage in (0, 1.05], got {max_actions}, "
+                             f"{success_coverage}")
+        if action_mode == "pick_place":
+            action = PickPlace(float(pick_workspace), float(clearance), float(place_height), float(move_speed),
+                               float(settle_max_time))
+        else:
+            action = Picker(float(picker_step), int(picker_substeps), float(pick_workspace), float(picker_height),
+                            float(grasp_reach))
+        self.success_coverage = float(success_coverage)
+        self.start_coverage = 0.0
+        super().__init__(action, int(max_actions) if action_mode == "pick_place" else None, obs_mode=obs_mode,
+                         render_mode=render_mode, checkpoint=checkpoint, scene=scene, start_states=start_states,
+                         start_pool_size=start_pool_size, start_pool_seed=start_pool_seed, start_yaw=start_yaw,
+                         start_generator=start_generator, render_width=render_width, render_height=render_height,
+                         torch_threads=torch_threads, depth_noise_std=depth_noise_std)
+
+    def score(self) -> float:
+        """Coverage of the current state (1.0: flat)."""
+        cloth = self.scene.cloth
+        return coverage_ratio(self.sim.vertices(), cloth.grid_n, cloth.side)
+
+    def is_success(self, score: float) -> bool:
+        return score >= self.success_coverage
+
+    def rewards(self, score: float, success: bool) -> dict[str, float]:
+        return {"reward_coverage": float(score - self._last_score)}
+
+    def task_info(self, score: float) -> dict[str, Any]:
+        performance = (score - self.start_coverage) / max(1.0 - self.start_coverage, 0.05)
+        return {"coverage": float(score), "start_coverage": self.start_coverage,
+                "normalized_performance": float(performance)}
+
+    def reset_task(self) -> None:
+        self.start_coverage = self.score()

@@ -1,0 +1,186 @@
+"""`ClothFoldEnv` (``ClothFold-v0``): fold a flat cloth in half along a given line."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import EzPickle
+
+from cloth_env.data.generator import GeneratorConfig
+from cloth_env.envs.actions import Picker, PickPlace
+from cloth_env.envs.base import ClothEnv
+from cloth_env.sim.config import SceneConfig
+
+ACTION_MODES = ("pick_place", "picker")
+FOLD_LINES = ("mid_row", "mid_col", "diagonal")
+"""The fold lines, in grid terms: across the middle row (vertex (r, c) meets (n-1-r, c)), across the middle
+column ((r, c) meets (r, n-1-c)), and along the triangulated diagonal r = c ((r, c) meets (c, r)). The other
+diagonal crosses the cells' diagonal edges, which cannot bend."""
+DRIFT_WEIGHT = 1.2
+"""Weight of the fixed half's mean drift from its start in the fold distance (SoftGym's ClothFold)."""
+
+
+def fold_halves(grid_n: int, line: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(a, b)``: ``(K,)`` int64 vertex indices of the two halves of ``line``, ``b[k]`` the partner of ``a[k]``
+    (vertices on the line itself belong to neither)."""
+    r, c = np.divmod(np.arange(grid_n * grid_n), grid_n)
+    if line == "mid_row":
+        a = np.flatnonzero(r < (grid_n - 1) / 2)
+        return a, (grid_n - 1 - r[a]) * grid_n + c[a]
+    if line == "mid_col":
+        a = np.flatnonzero(c < (grid_n - 1) / 2)
+        return a, r[a] * grid_n + (grid_n - 1 - c[a])
+    if line == "diagonal":
+        a = np.flatnonzero(r > c)
+        return a, c[a] * grid_n + r[a]
+    raise ValueError(f"unknown fold line {line!r}; valid lines are {FOLD_LINES}")
+
+
+def line_direction(vertices: np.ndarray, grid_n: int, line: str) -> np.ndarray:
+    """``(2,)`` unit world direction of ``line`` on the cloth ``vertices (V, 3)``, as an angle in [0, pi)."""
+    g = np.asarray(vertices, dtype=np.float64).reshape(grid_n, grid_n, 3)[..., :2]
+    d = {"mid_row": g[:, -1] - g[:, 0], "mid_col": g[-1, :] - g[0, :],
+         "diagonal": g[-1:, -1:] - g[:1, :1]}[line].reshape(-1, 2).sum(axis=0)
+    angle = np.arctan2(d[1], d[0]) % np.pi
+    return np.array([np.cos(angle), np.sin(angle)])
+
+
+def fold_distance(vertices: np.ndarray, start: np.ndarray, grid_n: int, line: str) -> tuple[float, float]:
+    """``(distance, gap)`` of the better half: ``gap`` the moving half's mean distance to its partners (m),
+    ``distance = gap + DRIFT_WEIGHT * the fixed half's mean drift from start`` (m), minimised over which half
+    moves."""
+    a, b = fold_halves(grid_n, line)
+    v, s = np.asarray(vertices, dtype=np.float64), np.asarray(start, dtype=np.float64)
+    gap = float(np.linalg.norm(v[a] - v[b], axis=1).mean())
+    best = (np.inf, np.inf)
+    for fixed in (b, a):
+        drift = float(np.linalg.norm(v[fixed] - s[fixed], axis=1).mean())
+        best = min(best, (gap + DRIFT_WEIGHT * drift, gap))
+    return best
+
+
+class ClothFoldEnv(ClothEnv, EzPickle):
+    """Fold a flat cloth in half along a line given in the observation (SoftGym's ClothFold).
+
+    ## Description
+    A square cloth (0.5 m, 21x21) lies flat with small wrinkles, turned by a uniform yaw and moved up to
+    5 cm. The episode names a fold line through the cloth's centre (`FOLD_LINES`: the middle row, the middle
+    column or the triangulated diagonal, uniformly), and the observation gives its world direction. Folding
+    brings each vertex of one half onto its mirror partner across the line (partners come from the grid,
+    fixed at reset); which half moves is free. The fold distance (`fold_distance`) is the moving half's mean
+    distance to its partners plus 1.2 times the fixed half's mean drift, the smaller of the two ways; the
+    score maps it to ``1 - distance / distance at reset`` (0 flat, 1 folded, clipped to [0, 1]).
+
+    ## Action Space
+    ``action_mode="pick_place"`` (default): ``Box(-1, 1, (4,))``, pick x, y and place x, y times
+    ``pick_workspace``, as in ``ClothFlatten-v0`` (`cloth_env.envs.actions.PickPlace`), at most
+    ``max_actions`` (4) per episode. ``action_mode="picker"``: the SoftGym-style picker; horizon 200 steps.
+
+    ## Observation Space
+    As in ``ClothFlatten-v0``, then 2 goal entries: the fold line's world direction ``(cos a, sin a)`` with
+    ``a`` in [0, pi) (`cloth_env.envs.base.ObservationLayout.split` names them ``goal``). Which line it is
+    follows from the mesh: the one of `FOLD_LINES` with that direction.
+
+    ## Rewards
+    ``reward = reward_fold``, the step's change of score. ``info`` holds ``score``, ``fold_distance`` and
+    ``fold_gap`` (m, as in `fold_distance`), ``fold_line``, ``is_success`` (``fold_gap`` < ``success_gap``,
+    2 cm; two cloth radii, 8 mm, is the floor of two layers), ``sim_unstable``, ``attempt``,
+    ``grasped_vertex``, ``action_clipped``.
+
+    ## Starting State
+    ``start_states="flat"`` (default): a flat cloth drawn at every reset (`start_states.flat_start_state`);
+    ``"eval"``: the shipped flat evaluation states; then a uniform yaw. ``reset(options={"fold_line": ...})``
+    picks the line (with the base options ``start_index``, ``start_state``, ``yaw``).
+
+    ## Episode End
+    Terminated on ``is_success``; truncated after ``max_actions``, by ``max_episode_steps`` (200) in
+    ``picker`` mode, or on an unstable simulation.
+
+    ## Arguments
+    ``max_actions`` (4), ``success_gap`` (0.02 m), ``fold_lines`` (the lines drawn from, default all of
+    `FOLD_LINES`), ``arc`` (0.5: the carry height is at least half the pick-to-place distance, so the moving
+    half is lifted over instead of dragged) and the arguments of ``ClothFlatten-v0`` but
+    ``max_actions``/``success_coverage``, with ``start_states="flat"``.
+
+    ## Version History
+    - v0: first version.
+    """
+
+    eval_set = "flat"
+
+    def __init__(self, obs_mode: str = "mesh_estimated", action_mode: str = "pick_place",
+                 render_mode: str | None = None, checkpoint: str | os.PathLike | None = None, max_actions: int = 4,
+                 success_gap: float = 0.02, fold_lines: tuple[str, ...] = FOLD_LINES, pick_workspace: float = 0.5,
+                 clearance: float = 0.05, place_height: float = 0.03, move_speed: float = 1.0, arc: float = 0.5,
+                 settle_max_time: float = 1.0, picker_step: float = 0.02, picker_substeps: int = 10,
+                 picker_height: float = 0.3, grasp_reach: float = 0.02, scene: SceneConfig | dict | None = None,
+                 start_states: str | os.PathLike = "flat", start_pool_size: int = 200, start_pool_seed: int = 0,
+                 start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
+                 render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1,
+                 depth_noise_std: float = 0.0):
+        arguments = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+        EzPickle.__init__(self, **arguments)
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"unknown action_mode {action_mode!r}; valid modes are {ACTION_MODES}")
+        fold_lines = tuple(fold_lines)
+        if not fold_lines or set(fold_lines) - set(FOLD_LINES):
+            raise ValueError(f"fold_lines must be a non-empty subset of {FOLD_LINES}, got {fold_lines}")
+        if max_actions < 1 or not success_gap > 0:
+            raise ValueError(f"need max_actions >= 1 and success_gap > 0, got {max_actions}, {success_gap}")
+        if action_mode == "pick_place":
+            action = PickPlace(float(pick_workspace), float(clearance), float(place_height), float(move_speed),
+                               float(settle_max_time), arc=float(arc))
+        else:
+            action = Picker(float(picker_step), int(picker_substeps), float(pick_workspace), float(picker_height),
+                            float(grasp_reach))
+        self.success_gap, self.fold_lines = float(success_gap), fold_lines
+        self.fold_line, self.fold_start = fold_lines[0], None
+        self._direction, self._start_distance = np.zeros(2), 1.0
+        self._pending_line: str | None = None
+        super().__init__(action, int(max_actions) if action_mode == "pick_place" else None, goal_dim=2,
+                         obs_mode=obs_mode, render_mode=render_mode, checkpoint=checkpoint, scene=scene,
+                         start_states=start_states, start_pool_size=start_pool_size,
+                         start_pool_seed=start_pool_seed, start_yaw=start_yaw, start_generator=start_generator,
+                         render_width=render_width, render_height=render_height, torch_threads=torch_threads,
+                         depth_noise_std=depth_noise_std)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        options = dict(options or {})
+        line = options.pop("fold_line", None)
+        if line is not None and line not in self.fold_lines:
+            raise ValueError(f"fold_line must be one of {self.fold_lines}, got {line!r}")
+        self._pending_line = line
+        return super().reset(seed=seed, options=options)
+
+    def reset_task(self) -> None:
+        n = self.scene.cloth.grid_n
+        line = self._pending_line
+        self.fold_line = line if line is not None else self.fold_lines[int(self.np_random.integers(len(self.fold_lines)))]
+        self.fold_start = self.sim.vertices()
+        self._direction = line_direction(self.fold_start, n, self.fold_line)
+        self._start_distance = 1.0
+        self._start_distance = max(self._distance()[0], 1e-6)
+
+    def _distance(self) -> tuple[float, float]:
+        return fold_distance(self.sim.vertices(), self.fold_start, self.scene.cloth.grid_n, self.fold_line)
+
+    def goal(self) -> np.ndarray:
+        return self._direction.astype(np.float32)
+
+    def score(self) -> float:
+        """``1 - fold distance / fold distance at reset``, clipped to [0, 1]."""
+        distance, gap = self._distance()
+        self._gap, self._fold_distance = gap, distance
+        return float(np.clip(1.0 - distance / self._start_distance, 0.0, 1.0))
+
+    def is_success(self, score: float) -> bool:
+        return self._gap < self.success_gap
+
+    def rewards(self, score: float, success: bool) -> dict[str, float]:
+        return {"reward_fold": float(score - self._last_score)}
+
+    def task_info(self, score: float) -> dict[str, Any]:
+        return {"fold_distance": self._fold_distance, "fold_gap": self._gap, "fold_line": self.fold_line}

@@ -1,0 +1,135 @@
+"""Seeded policy rollouts on the cloth tasks (``clothlift rollout``), resumable, in parallel processes.
+
+Episode ``k`` of a run with seed ``S`` is ``env.reset(seed=S + k)``, from start state ``k`` of the start-state
+source when it is a finite set (the shipped ``"eval"`` set by default: every policy meets the same states),
+and the policy is reset with the same seed. With ``out``, each finished episode is appended to that file as
+one JSON line; a rerun skips the episodes already there, so an interrupted run resumes. The summary holds
+``episodes``, ``success_rate``, ``mean_return``, ``mean_final_score`` and ``mean_steps``.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_WORKER: dict[str, Any] = {}
+
+
+def _make(env_id: str, policy: str, obs_mode: str, env_kwargs: dict[str, Any], seed: int) -> tuple[Any, Any]:
+    import gymnasium as gym
+
+    import cloth_env  # noqa: F401
+    from cloth_env.envs.policies import make_policy
+
+    env = gym.make(env_id, obs_mode=obs_mode, **env_kwargs)
+    return env, make_policy(policy, env, seed=seed)
+
+
+def run_episode(env: Any, policy: Any, seed: int, index: int) -> dict[str, Any]:
+    """Episode ``index`` of a run, reset with ``seed``; its JSON-able record."""
+    unwrapped = env.unwrapped
+    pool = unwrapped.start_states.pool_size if unwrapped.start_states.source != "cache" else None
+    options = {"start_index": index % pool} if pool else None
+    started = time.perf_counter()
+    obs, info = env.reset(seed=seed, options=options)
+    if hasattr(policy, "reset"):
+        policy.reset(seed)
+    start_score, total, steps, done = float(info["score"]), 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        total, steps, done = total + float(reward), steps + 1, terminated or truncated
+    return {"episode": index, "seed": seed, "start_index": unwrapped.start_index, "start_score": start_score,
+            "final_score": float(info["score"]), "return": total, "steps": steps,
+            "success": bool(info["is_success"]), "sim_unstable": bool(info["sim_unstable"]),
+            "seconds": time.perf_counter() - started}
+
+
+def _init(env_id: str, policy: str, obs_mode: str, env_kwargs: dict[str, Any], seed: int) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    _WORKER["env"], _WORKER["policy"] = _make(env_id, policy, obs_mode, env_kwargs, seed)
+
+
+def _job(job: tuple[int, int]) -> dict[str, Any]:
+    seed, index = job
+    return run_episode(_WORKER["env"], _WORKER["policy"], seed, index)
+
+
+def summarize(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run's figures from its episode records."""
+    n = max(1, len(records))
+    return {"episodes": len(records), "success_rate": sum(r["success"] for r in records) / n,
+            "mean_return": sum(r["return"] for r in records) / n,
+            "mean_final_score": sum(r["final_score"] for r in records) / n,
+            "mean_start_score": sum(r["start_score"] for r in records) / n,
+            "mean_steps": sum(r["steps"] for r in records) / n,
+            "sim_unstable": sum(r["sim_unstable"] for r in records)}
+
+
+def rollout(env_id: str, policy: str = "random", obs_mode: str = "mesh_true", episodes: int = 50, seed: int = 0,
+            out: str | os.PathLike | None = None, workers: int = 1, env_kwargs: dict[str, Any] | None = None,
+            progress: bool = False) -> dict[str, Any]:
+    """Run ``episodes`` seeded episodes of ``policy`` (see `cloth_env.envs.policies.make_policy`) on ``env_id``.
+
+    Args:
+        env_kwargs: passed to ``gymnasium.make`` (``start_states`` defaults to ``"eval"``).
+        out: a JSON-lines file of finished episodes; resumed when it exists (a record whose run settings
+            differ is refused).
+        workers: parallel processes (spawned; one torch thread each).
+
+    Returns:
+        `summarize` of all the run's episodes, with ``env``, ``policy``, ``obs_mode``, ``seed`` and ``seconds``.
+    """
+    from tqdm import tqdm
+
+    env_kwargs = {"start_states": "eval", **(env_kwargs or {})}
+    settings = {"env": env_id, "policy": policy, "obs_mode": obs_mode, "seed": seed, "env_kwargs": env_kwargs}
+    records: list[dict[str, Any]] = []
+    path = Path(out) if out is not None else None
+    if path is not None and path.is_file():
+        lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        if lines and lines[0].get("settings") != json.loads(json.dumps(settings)):
+            raise ValueError(f"{path} holds a run with other settings ({lines[0].get('settings')}); pass another "
+                             "--out or delete it")
+        records = [r for r in lines[1:] if r.get("episode", episodes) < episodes]
+    elif path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"settings": settings}) + "\n")
+    done = {r["episode"] for r in records}
+    jobs = [(seed + k, k) for k in range(episodes) if k not in done]
+    started = time.perf_counter()
+    bar = tqdm(total=episodes, initial=len(done), unit="episode", disable=not progress, desc=env_id)
+
+    def keep(record: dict[str, Any]) -> None:
+        records.append(record)
+        if path is not None:
+            with open(path, "a") as f:
+                f.write(json.dumps(record) + "\n")
+        bar.update(1)
+
+    if workers > 1 and len(jobs) > 1:
+        from cloth_env.data.shard_pool import worker_initargs
+
+        init = worker_initargs(_init, (env_id, policy, obs_mode, env_kwargs, seed))
+        with mp.get_context("spawn").Pool(min(workers, len(jobs)), **init) as pool:
+            for record in pool.imap_unordered(_job, jobs):
+                keep(record)
+    elif jobs:
+        env, pol = _make(env_id, policy, obs_mode, env_kwargs, seed)
+        try:
+            for s, k in jobs:
+                keep(run_episode(env, pol, s, k))
+        finally:
+            env.close()
+    bar.close()
+    records.sort(key=lambda r: r["episode"])
+    return {**{k: v for k, v in settings.items() if k != "env_kwargs"}, **summarize(records),
+            "seconds": time.perf_counter() - started, "mean_episode_seconds":
+            float(np.mean([r["seconds"] for r in records])) if records else 0.0}
