@@ -1,1 +1,2 @@
-"""Data installed as ``clothlift.assets``: the MJCF scene template and the shipped estimator checkpoints."""
+"""Data installed as ``clothlift.assets``: the MJCF scene template, the shipped estimator checkpoints and the
+shipped evaluation start states of the tasks (``start_states/``, state stores)."""

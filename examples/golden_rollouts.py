@@ -85,7 +85,7 @@ def check(doc: dict[str, Any], limit: int | None = None) -> list[str]:
         if len(got) != len(ep["steps"]):
             problems.append(f"{name}: {len(got) - 1} steps, recorded {len(ep['steps']) - 1}")
             continue
-        for t, (a, b) in enumerate(zip(got, ep["steps"])):
+        for t, (a, b) in enumerate(zip(got, ep["steps"], strict=True)):
             keys = sorted(b) if same_cpu else [k for k in DISCRETE if k in b]  # keys added since may differ
             diff = [k for k in keys if a.get(k) != b.get(k)]
             if diff:

@@ -33,7 +33,8 @@ EPISODES_PER_SHARD = 1000
 SPLIT_FRACTIONS = (0.8, 0.1, 0.1)
 
 
-def _jsonable(value: Any) -> Any:
+def jsonable(value: Any) -> Any:
+    """`json.dumps` default for environment keyword arguments: config dataclasses as dicts, paths as strings."""
     if dataclasses.is_dataclass(value):
         return dataclasses.asdict(value)  # SceneConfig / GeneratorConfig: the environments accept the dicts
     if isinstance(value, Path):
@@ -149,7 +150,7 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
     """
     if samples < 1 or workers < 1 or shard_size < 1:
         raise ValueError("samples, workers and shard_size must be at least 1")
-    env_kwargs = json.loads(json.dumps(dict(env_kwargs or {}), default=_jsonable))
+    env_kwargs = json.loads(json.dumps(dict(env_kwargs or {}), default=jsonable))
     env_kwargs.setdefault("obs_mode", default_obs_mode(policy))
     if ray_address is not None:
         require_ray()  # before anything is written or shown

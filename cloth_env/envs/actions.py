@@ -17,6 +17,7 @@ Pick points are ``action * workspace`` (m) on the table; the grasped vertex is t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -156,22 +157,33 @@ class PickLift(ActionMode):
 
 
 class PickPlace(ActionMode):
-    """``Box(-1, 1, (4,))``: pick point x, y and place point x, y, all times ``workspace`` (m).
+    """``Box(-1, 1, (4 * grippers,))``: pick points x, y, then place points x, y, all times ``workspace`` (m).
 
-    The gripper grasps the top layer at the pick point (the nearest vertex within ``cloth.grasp_radius`` at
-    most a cloth radius below the top-most one there, `ClothSim.vertex_at`), lifts it to ``clearance`` above
-    the cloth's highest point (or ``arc`` times the distance to the place point, if higher: a fold lifts the
-    moving part over rather than dragging it),
-    carries it at that height to above the place point, lowers it to ``place_height`` and releases; the cloth
-    then settles for at most ``settle_max_time``. Moves are minimum-jerk at a peak of ``speed``. The gripper is
-    open at ``(0, 0, home_height)`` between actions.
+    One gripper (``grippers=1``): ``[pick x, pick y, place x, place y]``; two: ``[pick0 x, pick0 y, pick1 x,
+    pick1 y, place0 x, place0 y, place1 x, place1 y]``, moved together (SoftGym's ClothFold uses two pickers);
+    each gripper holds a vertex and its grid neighbours (a pinch of fixed orientation), so the two grippers
+    keep the direction of the line between their vertices: the place points are moved about their middle
+    onto that direction, no further apart than the vertices are on the flat cloth (the grippers never stretch
+    or shear the cloth between them). Pick points whose pinches would share vertices use one gripper.
+    Each gripper grasps the top layer at its pick point (the nearest vertex within ``cloth.grasp_radius`` at
+    most a cloth radius below the top-most one there, `ClothSim.vertex_at`). With ``arc = 0`` the grippers lift
+    to ``clearance`` above the cloth's highest point, carry at that height to above the place points, lower to
+    ``place_height`` and release. With ``arc > 0`` they travel on a half ellipse from pick to place instead,
+    ``arc`` times the distance high at its middle (0.5: a half circle, the path of a corner folded over a
+    hinge half-way between), so the moving part turns over rather than being dragged. The cloth then settles
+    for at most ``settle_max_time``. Moves are minimum-jerk at a peak of ``speed``; the grippers are open at
+    ``(0, 0, home_height)`` between actions.
     """
 
-    name, dim, entries = "pick_place", 4, "pick x, y, place x, y"
+    name = "pick_place"
 
     def __init__(self, workspace: float = 0.5, clearance: float = 0.05, place_height: float = 0.03,
                  speed: float = 1.0, settle_max_time: float = 1.0, settle_speed_tol: float = 0.05,
-                 home_height: float = 0.4, arc: float = 0.0):
+                 home_height: float = 0.4, arc: float = 0.0, grippers: int = 1):
+        if grippers not in (1, 2):
+            raise ValueError(f"pick_place moves 1 or 2 grippers, got {grippers}")
+        self.dim, self.grippers = 4 * grippers, grippers
+        self.entries = "pick x, y, place x, y" if grippers == 1 else "pick0 x, y, pick1 x, y, place0 x, y, place1 x, y"
         super().__init__()
         if not (workspace > 0 and clearance > 0 and place_height >= 0 and speed > 0 and settle_max_time >= 0
                 and arc >= 0):
@@ -181,20 +193,52 @@ class PickPlace(ActionMode):
         self.home = np.array([0.0, 0.0, home_height])
 
     def apply(self, task: ClothEnv, action: np.ndarray) -> Outcome:
-        sim = task.sim
-        pick, place = action[:2] * self.workspace, action[2:] * self.workspace
-        vertex = sim.grasp_vertex(0, sim.vertex_at(pick, layer=sim.cloth.radius))
+        sim, k = task.sim, self.grippers
+        points = action.reshape(2 * k, 2) * self.workspace
+        picks, places = points[:k], points[k:]
+        grasped = [sim.vertex_at(point, layer=sim.cloth.radius) for point in picks]
+        n = sim.cloth.grid_n
+        if k == 2 and max(abs(a - b) for a, b in zip(divmod(grasped[0], n), divmod(grasped[1], n), strict=True)) <= 2:
+            grasped = grasped[:1]  # pinches that would share vertices: one gripper holds the first
+        v = sim.vertices().astype(np.float64)
+        if len(grasped) == 2:
+            places = self._keep_line(places, v[grasped[0], :2], v[grasped[1], :2],
+                                     float(np.linalg.norm(np.subtract(*sim.rest_positions()[grasped]))))
+        for g, vertex in enumerate(grasped):
+            sim.grasp_vertex(g, vertex)
         self.grasps += 1
-        start = sim.gripper_positions()[0].astype(np.float64)
-        reach = float(np.linalg.norm(place - start[:2]))
-        top = float(sim.vertices()[:, 2].max()) + max(self.clearance, self.arc * reach)
-        move_smooth(sim, 0, np.array([start[0], start[1], top]), self.speed)
-        move_smooth(sim, 0, np.array([place[0], place[1], top]), self.speed)
-        move_smooth(sim, 0, np.array([place[0], place[1], self.place_height]), self.speed)
-        sim.release(0)
+        held = range(len(grasped))
+        start = {g: sim.gripper_positions()[g].astype(np.float64) for g in held}
+        end = {g: np.array([*places[g], self.place_height]) for g in held}
+        reach = max(float(np.linalg.norm(end[g][:2] - start[g][:2])) for g in held)
+        if self.arc > 0:
+            def path(g: int) -> Callable[[float], np.ndarray]:
+                a, b = start[g], end[g]
+                return lambda s: a + (b - a) * s + np.array([0.0, 0.0, self.arc * reach * np.sin(np.pi * s)])
+
+            length = reach * (1 + 2 * self.arc)  # about the half ellipse's length
+            sim.follow({g: path(g) for g in held}, length / self.speed * 1.875)
+        else:
+            top = float(sim.vertices()[:, 2].max()) + self.clearance
+            sim.move({g: np.array([start[g][0], start[g][1], top]) for g in held}, self.speed, smooth=True)
+            sim.move({g: np.array([end[g][0], end[g][1], top]) for g in held}, self.speed, smooth=True)
+            sim.move(end, self.speed, smooth=True)
+        sim.release()
         if self.settle_max_time > 0:
             sim.settle(self.settle_max_time, self.settle_speed_tol)
-        return Outcome(vertex)
+        return Outcome(grasped[0])
+
+    @staticmethod
+    def _keep_line(places: np.ndarray, a: np.ndarray, b: np.ndarray, rest: float) -> np.ndarray:
+        """Place points ``(2, 2)`` moved so that the grippers' line keeps the direction of ``b - a`` (the grasped
+        vertices' xy) and their distance stays between ``rest`` (their distance on the flat cloth) and the smaller of
+        today's and ``0.3 rest``; the middle is kept."""
+        now = float(np.linalg.norm(b - a))
+        u = (b - a) / max(now, 1e-9)
+        wanted = float((places[1] - places[0]) @ u)
+        spread = float(np.clip(wanted, min(now, 0.3 * rest), rest))
+        middle = places.mean(axis=0)
+        return np.stack([middle - u * spread / 2, middle + u * spread / 2])
 
     def gripper_state(self, task: ClothEnv) -> np.ndarray:
         return np.array([*self.home, 0.0], dtype=np.float32)

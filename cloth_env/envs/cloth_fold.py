@@ -13,7 +13,7 @@ from cloth_env.envs.actions import Picker, PickPlace
 from cloth_env.envs.base import ClothEnv
 from cloth_env.sim.config import SceneConfig
 
-ACTION_MODES = ("pick_place", "picker")
+ACTION_MODES = ("dual_pick_place", "pick_place", "picker")
 FOLD_LINES = ("mid_row", "mid_col", "diagonal")
 """The fold lines, in grid terms: across the middle row (vertex (r, c) meets (n-1-r, c)), across the middle
 column ((r, c) meets (r, n-1-c)), and along the triangulated diagonal r = c ((r, c) meets (c, r)). The other
@@ -74,9 +74,14 @@ class ClothFoldEnv(ClothEnv, EzPickle):
     score maps it to ``1 - distance / distance at reset`` (0 flat, 1 folded, clipped to [0, 1]).
 
     ## Action Space
-    ``action_mode="pick_place"`` (default): ``Box(-1, 1, (4,))``, pick x, y and place x, y times
-    ``pick_workspace``, as in ``ClothFlatten-v0`` (`cloth_env.envs.actions.PickPlace`), at most
-    ``max_actions`` (4) per episode. ``action_mode="picker"``: the SoftGym-style picker; horizon 200 steps.
+    ``action_mode="dual_pick_place"`` (default): ``Box(-1, 1, (8,))``, two grippers' pick points x, y, then
+    their place points x, y, all times ``pick_workspace`` (`cloth_env.envs.actions.PickPlace` with two
+    grippers, as SoftGym's ClothFold uses two pickers): both grasp, travel together on a half ellipse
+    ``arc`` (0.3) times the distance high, lower to ``place_height`` (2 cm) and release; at most
+    ``max_actions`` (4) per episode. Two pick points on one vertex use one gripper. ``"pick_place"``: one
+    gripper, ``Box(-1, 1, (4,))``, the same motion. ``"picker"``: the SoftGym-style picker; horizon 200 steps.
+    A mid-line fold needs both corners of the moving edge carried at once: one corner at a time drags the
+    cloth.
 
     ## Observation Space
     As in ``ClothFlatten-v0``, then 2 goal entries: the fold line's world direction ``(cos a, sin a)`` with
@@ -100,9 +105,9 @@ class ClothFoldEnv(ClothEnv, EzPickle):
 
     ## Arguments
     ``max_actions`` (4), ``success_gap`` (0.02 m), ``fold_lines`` (the lines drawn from, default all of
-    `FOLD_LINES`), ``arc`` (0.5: the carry height is at least half the pick-to-place distance, so the moving
-    half is lifted over instead of dragged) and the arguments of ``ClothFlatten-v0`` but
-    ``max_actions``/``success_coverage``, with ``start_states="flat"``.
+    `FOLD_LINES`), ``arc`` (0.3: the carry's height over its length; 0 lifts, carries and lowers in straight
+    lines as ``ClothFlatten-v0`` does, which drags the moving half), ``place_height`` (0.02 m) and the other
+    arguments of ``ClothFlatten-v0`` but ``max_actions``/``success_coverage``, with ``start_states="flat"``.
 
     ## Version History
     - v0: first version.
@@ -110,10 +115,10 @@ class ClothFoldEnv(ClothEnv, EzPickle):
 
     eval_set = "flat"
 
-    def __init__(self, obs_mode: str = "mesh_estimated", action_mode: str = "pick_place",
+    def __init__(self, obs_mode: str = "mesh_estimated", action_mode: str = "dual_pick_place",
                  render_mode: str | None = None, checkpoint: str | os.PathLike | None = None, max_actions: int = 4,
                  success_gap: float = 0.02, fold_lines: tuple[str, ...] = FOLD_LINES, pick_workspace: float = 0.5,
-                 clearance: float = 0.05, place_height: float = 0.03, move_speed: float = 1.0, arc: float = 0.5,
+                 clearance: float = 0.05, place_height: float = 0.02, move_speed: float = 1.0, arc: float = 0.3,
                  settle_max_time: float = 1.0, picker_step: float = 0.02, picker_substeps: int = 10,
                  picker_height: float = 0.3, grasp_reach: float = 0.02, scene: SceneConfig | dict | None = None,
                  start_states: str | os.PathLike = "flat", start_pool_size: int = 200, start_pool_seed: int = 0,
@@ -129,9 +134,9 @@ class ClothFoldEnv(ClothEnv, EzPickle):
             raise ValueError(f"fold_lines must be a non-empty subset of {FOLD_LINES}, got {fold_lines}")
         if max_actions < 1 or not success_gap > 0:
             raise ValueError(f"need max_actions >= 1 and success_gap > 0, got {max_actions}, {success_gap}")
-        if action_mode == "pick_place":
+        if action_mode in ("pick_place", "dual_pick_place"):
             action = PickPlace(float(pick_workspace), float(clearance), float(place_height), float(move_speed),
-                               float(settle_max_time), arc=float(arc))
+                               float(settle_max_time), arc=float(arc), grippers=2 if action_mode[0] == "d" else 1)
         else:
             action = Picker(float(picker_step), int(picker_substeps), float(pick_workspace), float(picker_height),
                             float(grasp_reach))
@@ -139,7 +144,7 @@ class ClothFoldEnv(ClothEnv, EzPickle):
         self.fold_line, self.fold_start = fold_lines[0], None
         self._direction, self._start_distance = np.zeros(2), 1.0
         self._pending_line: str | None = None
-        super().__init__(action, int(max_actions) if action_mode == "pick_place" else None, goal_dim=2,
+        super().__init__(action, None if action_mode == "picker" else int(max_actions), goal_dim=2,
                          obs_mode=obs_mode, render_mode=render_mode, checkpoint=checkpoint, scene=scene,
                          start_states=start_states, start_pool_size=start_pool_size,
                          start_pool_seed=start_pool_seed, start_yaw=start_yaw, start_generator=start_generator,
@@ -158,7 +163,9 @@ class ClothFoldEnv(ClothEnv, EzPickle):
     def reset_task(self) -> None:
         n = self.scene.cloth.grid_n
         line = self._pending_line
-        self.fold_line = line if line is not None else self.fold_lines[int(self.np_random.integers(len(self.fold_lines)))]
+        if line is None:
+            line = self.fold_lines[int(self.np_random.integers(len(self.fold_lines)))]
+        self.fold_line = line
         self.fold_start = self.sim.vertices()
         self._direction = line_direction(self.fold_start, n, self.fold_line)
         self._start_distance = 1.0

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 from typing import Any
 
-import numpy as np
 from gymnasium.utils import EzPickle
 
 from cloth_env.data.generator import GeneratorConfig

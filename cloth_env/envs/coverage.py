@@ -42,7 +42,8 @@ def covered_cells(vertices: np.ndarray, faces: np.ndarray, cell: float = CELL,
                 - (q[:, 1] - p[:, 1])[:, None, None] * (px - p[:, 0, None, None]))
 
     s1, s2, s3 = side(a, b), side(b, c), side(c, a)
-    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    eps = 1e-12  # m^2: a centre on an edge shared by two triangles must count for one of them despite rounding
+    inside = ((s1 >= -eps) & (s2 >= -eps) & (s3 >= -eps)) | ((s1 <= eps) & (s2 <= eps) & (s3 <= eps))
     inside &= (ix <= hi[:, 0, None, None]) & (iy <= hi[:, 1, None, None])
     inside &= (ix >= 0) & (ix < size) & (iy >= 0) & (iy < size)
     f, i, j = np.nonzero(inside)

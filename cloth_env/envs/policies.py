@@ -116,9 +116,9 @@ def top_vertices(mesh: np.ndarray, radius: float) -> np.ndarray:
 
 def _mesh_env(env: gym.Env, policy: str, env_class: str) -> Any:
     unwrapped = env.unwrapped
-    if type(unwrapped).__name__ != env_class or unwrapped.action_mode != "pick_place":
-        raise ValueError(f"the {policy} policy needs {env_class} in action_mode 'pick_place', got "
-                         f"{type(unwrapped).__name__} in {getattr(unwrapped, 'action_mode', None)!r}")
+    if type(unwrapped).__name__ != env_class or getattr(unwrapped.action, "name", None) != "pick_place":
+        raise ValueError(f"the {policy} policy needs {env_class} with pick-and-place actions, got "
+                         f"{type(unwrapped).__name__} in action_mode {getattr(unwrapped, 'action_mode', None)!r}")
     if unwrapped.obs_mode not in ("mesh_estimated", "mesh_true"):
         raise ValueError(f"the {policy} policy reads the mesh from the observation: it needs obs_mode "
                          f"'mesh_estimated' or 'mesh_true', got {unwrapped.obs_mode!r}")
@@ -156,25 +156,31 @@ class FoldPolicy:
 
     From the observation alone: the fold line is the one of `cloth_env.envs.cloth_fold.FOLD_LINES` whose
     direction on the observed mesh is closest to the goal's, and the moving half is ``fold_halves(...)[0]``.
-    The first actions carry the moving half's outer corners onto their partners (two for a mid-line, one for
-    the diagonal); each later one carries whichever of those corners and the outer edges' midpoints is
-    farthest from its partner. Call `reset` at every episode start (`make_policy`'s users do).
+    The first action carries the moving half's outer corners onto their partners (both at once with
+    ``dual_pick_place``, one an action with ``pick_place``); each later one carries the handle (those corners
+    and the outer edges' midpoints) farthest from its partner, or, once every handle lies within ``done_gap``
+    (m) of its partner, picks and places on one point (about nothing: another carry of a folded half drags it
+    more than it mends). A long carry is placed ``undershoot[line]`` (m) short of the partner, toward the line:
+    the fold's bend takes up some length, and a half placed exactly lands that much beyond its partners
+    (measured on flat starts: a 4 cm undershoot leaves a mid-line fold's gap at 1.0 to 1.3 cm, 3 cm at 1.3 to
+    1.6 cm; the diagonal needs 5 cm). Call `reset` at every episode start.
     """
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, undershoot: dict[str, float] | None = None, done_gap: float = 0.05):
         from cloth_env.envs.cloth_fold import FOLD_LINES, fold_halves
 
         unwrapped = _mesh_env(env, "scripted fold", "ClothFoldEnv")
         n = unwrapped.scene.cloth.grid_n
         self.n, self.layout, self.workspace = n, unwrapped.layout, unwrapped.action.workspace
-        self.lines = FOLD_LINES
+        self.grippers, self.lines, self.done_gap = unwrapped.action.grippers, FOLD_LINES, done_gap
+        self.undershoot = undershoot or {"mid_row": 0.04, "mid_col": 0.04, "diagonal": 0.05}
         m = n // 2
         corners = {"mid_row": [(0, 0), (0, n - 1)], "mid_col": [(0, 0), (n - 1, 0)], "diagonal": [(n - 1, 0)]}
         midpoints = {"mid_row": [(0, m)], "mid_col": [(m, 0)], "diagonal": [(n - 1, m), (m, 0)]}
         self.corners, self.handles = {}, {}
         for line in FOLD_LINES:
             a, b = fold_halves(n, line)
-            partner = dict(zip(a.tolist(), b.tolist()))
+            partner = dict(zip(a.tolist(), b.tolist(), strict=True))
             self.corners[line] = [(r * n + c, partner[r * n + c]) for r, c in corners[line]]
             self.handles[line] = self.corners[line] + [(r * n + c, partner[r * n + c]) for r, c in midpoints[line]]
         self.steps = 0
@@ -188,16 +194,30 @@ class FoldPolicy:
 
         return max(self.lines, key=lambda line: abs(float(line_direction(mesh, self.n, line) @ goal)))
 
+    def _place(self, mesh: np.ndarray, i: int, j: int, line: str) -> np.ndarray:
+        move = mesh[j, :2] - mesh[i, :2]
+        length = float(np.linalg.norm(move))
+        short = self.undershoot[line] if length > 4 * self.undershoot[line] else 0.0
+        return mesh[j, :2] - short * move / max(length, 1e-9)
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         parts = self.layout.split(obs)
         mesh, goal = parts["mesh"], parts["goal"]
         line = self.line_of(mesh, goal)
-        if self.steps < len(self.corners[line]):
-            i, j = self.corners[line][self.steps]
+        corners = self.corners[line]
+        if self.grippers == 1 and self.steps < len(corners):
+            pairs = [corners[self.steps]]
+        elif self.steps == 0:
+            pairs = corners
         else:
-            i, j = max(self.handles[line], key=lambda h: float(np.linalg.norm(mesh[h[0]] - mesh[h[1]])))
+            worst = max(self.handles[line], key=lambda h: float(np.linalg.norm(mesh[h[0]] - mesh[h[1]])))
+            done = float(np.linalg.norm(mesh[worst[0]] - mesh[worst[1]])) < self.done_gap
+            pairs = [(worst[0], worst[0])] if done else [worst]
+        pairs = (pairs * self.grippers)[:self.grippers]  # one pair for both grippers: one holds it
         self.steps += 1
-        return np.concatenate([_pick_action(mesh[i, :2], self.workspace), _pick_action(mesh[j, :2], self.workspace)])
+        picks = [_pick_action(mesh[i, :2], self.workspace) for i, _ in pairs]
+        places = [_pick_action(self._place(mesh, i, j, line), self.workspace) for i, j in pairs]
+        return np.concatenate(picks + places)
 
 
 NORMALIZE_FILE = "vecnormalize.pkl"

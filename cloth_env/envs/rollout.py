@@ -89,13 +89,15 @@ def rollout(env_id: str, policy: str = "random", obs_mode: str = "mesh_true", ep
     """
     from tqdm import tqdm
 
-    env_kwargs = {"start_states": "eval", **(env_kwargs or {})}
+    from cloth_env.data.collect import jsonable
+
+    env_kwargs = json.loads(json.dumps({"start_states": "eval", **(env_kwargs or {})}, default=jsonable))
     settings = {"env": env_id, "policy": policy, "obs_mode": obs_mode, "seed": seed, "env_kwargs": env_kwargs}
     records: list[dict[str, Any]] = []
     path = Path(out) if out is not None else None
     if path is not None and path.is_file():
         lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-        if lines and lines[0].get("settings") != json.loads(json.dumps(settings)):
+        if lines and lines[0].get("settings") != settings:
             raise ValueError(f"{path} holds a run with other settings ({lines[0].get('settings')}); pass another "
                              "--out or delete it")
         records = [r for r in lines[1:] if r.get("episode", episodes) < episodes]

@@ -32,6 +32,7 @@ import json
 import multiprocessing as mp
 import os
 from dataclasses import asdict, replace
+from importlib.resources import files
 from pathlib import Path
 
 import numpy as np
@@ -47,7 +48,7 @@ from estimator.files import cache_root
 SOURCES = ("cache", "generate", "flat", "eval")
 FLAT_OFFSET = 0.05
 """Largest move (m) of a ``"flat"`` start state from the table's centre, in x and in y."""
-EVAL_DIR = Path(__file__).resolve().parents[2] / "assets" / "start_states"
+EVAL_DIR = Path(str(files("clothlift.assets") / "start_states"))
 EVAL_SETS = {"crumpled": EVAL_DIR / "crumpled_eval", "flat": EVAL_DIR / "flat_eval"}
 """The shipped evaluation start states (state stores): ``crumpled`` (lift, flatten) and ``flat`` (fold)."""
 CACHE_VERSION = 2
@@ -260,7 +261,8 @@ def main(argv: list[str] | None = None) -> int:
     from cloth_env.sim.config import ClothConfig
 
     if args.flat_set:
-        print(write_flat_set(args.flat_set, args.count, args.pool_seed, SceneConfig(cloth=ClothConfig(grid_n=args.grid))))
+        scene = SceneConfig(cloth=ClothConfig(grid_n=args.grid))
+        print(write_flat_set(args.flat_set, args.count, args.pool_seed, scene))
         return 0
 
     print(fill_cache(args.count, args.pool_seed, SceneConfig(cloth=ClothConfig(grid_n=args.grid)),

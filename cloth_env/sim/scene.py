@@ -36,10 +36,13 @@ def build_scene_xml(config: SceneConfig) -> str:
         f'    <connect name="{grasp_equality_name(g, s)}" body1="gripper{g}" body2="cloth_0" anchor="0 0 0" '
         f'active="false" solref="{_fmt(cloth.edge_solref)}" solimp="{_fmt(cloth.edge_solimp)}"/>'
         for g in range(NUM_GRIPPERS) for s in range(GRASP_SLOTS))
-    # Contacts between stacked layers scale with V; 51x51 needs a larger arena than MuJoCo's default.
-    memory_mb = max(64, cloth.num_vertices // 8)
+    # Contacts between stacked layers scale with V: a 21x21 cloth folded in half slowly reaches about 2,400
+    # contacts and 10,600 constraint rows, more than a 64 MB arena holds. The arena is reserved, not touched,
+    # so a large one costs address space, not memory.
+    memory_mb = max(256, cloth.num_vertices // 4)
     fields = dict(
-        timestep=f"{cloth.timestep:g}", iterations=cloth.solver_iterations, noslip=cloth.noslip_iterations, memory=f"{memory_mb}M",
+        timestep=f"{cloth.timestep:g}", iterations=cloth.solver_iterations, noslip=cloth.noslip_iterations,
+        memory=f"{memory_mb}M",
         znear_rel=f"{cam.znear:g}", zfar_rel=f"{cam.zfar:g}",  # relative to statistic extent = 1 m
         offwidth=max(cam.width, 640), offheight=max(cam.height, 480), fovy=f"{cam.fovy_deg:g}",
         table_half=f"{cloth.table_half_size:g}", friction=f"{cloth.friction:g}", cam_pos=_fmt(cam.position),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from cloth_env.sim.config import ClothConfig, SceneConfig
@@ -68,6 +70,10 @@ class ClothSim:
         """Current vertex positions, ``(V, 3)`` float32 metres (a fresh copy)."""
         q = self.data.qpos[self._dofs].reshape(-1, 3)
         return (self._rest_pos + q).astype(np.float32)
+
+    def rest_positions(self) -> np.ndarray:
+        """The flat cloth's vertex positions, ``(V, 3)`` float64 metres (rest lengths come from them)."""
+        return self._rest_pos.copy()
 
     def vertex_velocities(self) -> np.ndarray:
         """Current vertex velocities, ``(V, 3)`` float32 m/s."""
@@ -212,6 +218,18 @@ class ClothSim:
             self.step()
         return steps * self.cloth.timestep
 
+    def follow(self, paths: dict[int, Callable[[float], np.ndarray]], duration: float) -> float:
+        """Move grippers along paths ``path(s) -> (3,)`` world position (m), ``s`` from 0 to 1 on a minimum-jerk
+        profile over ``duration`` (s), all together; return the time taken (s)."""
+        steps = max(1, int(np.ceil(duration / self.cloth.timestep)))
+        for k in range(1, steps + 1):
+            u = k / steps
+            progress = 10 * u**3 - 15 * u**4 + 6 * u**5
+            for g, path in paths.items():
+                self.data.mocap_pos[self._grip_mocap[g]] = path(progress)
+            self.step()
+        return steps * self.cloth.timestep
+
     def hold(self, duration: float) -> None:
         """Simulate ``duration`` seconds without moving the grippers."""
         self.step(int(round(duration / self.cloth.timestep)))
@@ -263,15 +281,18 @@ class ClothSim:
         holds the cloth, see `ClothConfig.held_substeps`); raise `SimulationUnstableError` if the state
         blows up."""
         k = self.cloth.held_substeps
-        if k > 1 and self.holding:
-            m = self.model
-            m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / k, self._eq_timeconst / k
-            try:
-                mujoco.mj_step(m, self.data, n * k)
-            finally:
-                m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep, self._eq_timeconst
-        else:
-            mujoco.mj_step(self.model, self.data, n)
+        try:
+            if k > 1 and self.holding:
+                m = self.model
+                m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / k, self._eq_timeconst / k
+                try:
+                    mujoco.mj_step(m, self.data, n * k)
+                finally:
+                    m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep, self._eq_timeconst
+            else:
+                mujoco.mj_step(self.model, self.data, n)
+        except mujoco.FatalError as err:  # e.g. more contacts than the arena holds
+            raise SimulationUnstableError(f"MuJoCo stopped at t={self.time:.3f} s: {err}") from err
         self.steps_taken += n
         self.check_stable()
 
