@@ -213,8 +213,11 @@ def build_parser() -> argparse.ArgumentParser:
     from cloth_env.data.collect import add_collect_subcommand
     from estimator.cli import add_subcommands
 
+    from cloth_env.envs.rollout import add_rollout_subcommand
+
     add_subcommands(sub)
     add_collect_subcommand(sub)
+    add_rollout_subcommand(sub)
     for command in sub.choices.values():  # every subcommand: defaults in its help, --debug after it too
         command.formatter_class = HelpFormatter
         add_debug_option(command)

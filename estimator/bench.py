@@ -6,7 +6,7 @@ repeats after warm-up, the batch-1 calls of all models of a preset taking turns 
 ``{arch}_{preset}[_cuda]_batch1_ms``, ``..._batch1_hz`` and ``..._batch{B}_samples_per_s``, plus
 ``gat_default_batch1_hz`` (the shipped GAT: the number the real-time claim is about),
 ``gat_global_default_*`` (the GAT with the thesis' node input, the image feature only),
-``gat_cloth_default_*`` (the GAT on the cloth-centred height map, `estimator.network.framing`) and
+``gat_camera_default_*`` (the GAT on the whole camera image instead of the cloth-centred height map) and
 ``gat_over_mlp_{preset}_batch1_latency_ratio`` (a ratio from one run, comparable across CPUs).
 """
 
@@ -25,7 +25,7 @@ from estimator.network.model import build_model, count_parameters
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
     "gat": ("gat", {}), "mlp": ("mlp", {}),
     "gat_global": ("gat", {"pixel_features": 0}),  # the thesis' node input: the image feature only
-    "gat_cloth": ("gat", {"framing": "cloth"}),  # the cloth-centred height-map input
+    "gat_camera": ("gat", {"framing": "camera"}),  # the whole camera image, not the cloth-centred height map
 }
 """Timed models: name -> (arch, model config overrides of the preset)."""
 
@@ -101,7 +101,7 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
     for device in devices:
         for preset, reps, b in runs:
             variants = {name: v for name, v in VARIANTS.items()  # the variants are timed at the default size only
-                        if preset == "default" or name not in ("gat_global", "gat_cloth")}
+                        if preset == "default" or name not in ("gat_global", "gat_camera")}
             timed = time_models(variants, preset, device, reps, b, 3 if preset == "default" else 1)
             for name, figures in timed.items():
                 tag = f"{name}_{preset}" + ("_cuda" if device == "cuda" else "")

@@ -1,5 +1,7 @@
 """``clothlift bench env``: ``ClothLift-v0`` steps per second in every action and observation mode, with
-the share of step time spent in physics, rendering (the observation's depth image) and estimation.
+the share of step time spent in physics, rendering (the observation's depth image) and estimation; and
+``ClothFlatten-v0`` / ``ClothFold-v0`` in their default action mode on true meshes (keys
+``flatten_pick_place_mesh_true_*``, ``fold_dual_pick_place_mesh_true_*``).
 
 Figures are for one process with one torch thread (per core), random actions, at the environment's
 defaults (21x21 cloth, 128x128 depth, the default estimator architecture). ``steps_per_s`` counts step()
@@ -25,6 +27,8 @@ import numpy as np
 
 ACTION_MODES = ("pick_lift", "picker")
 OBS_MODES = ("mesh_estimated", "mesh_true", "depth")
+TASKS = {"ClothFlatten-v0": ("flatten", "pick_place"), "ClothFold-v0": ("fold", "dual_pick_place")}
+"""The other tasks, timed in their default action mode on true meshes: id -> (key prefix, action mode)."""
 
 
 def _checkpoint(tmp: Path) -> tuple[str | None, str]:
@@ -40,11 +44,14 @@ def _checkpoint(tmp: Path) -> tuple[str | None, str]:
     return str(weights), "untrained default preset (the shipped checkpoint is missing; same compute)"
 
 
-def bench_mode(action_mode: str, obs_mode: str, steps: int, seed: int = 0, **env_kwargs: Any) -> dict[str, float]:
-    """Time ``steps`` random steps of one mode; steps/s and the physics / render / estimate shares."""
-    from cloth_env.envs.cloth_lift import ClothLiftEnv
+def bench_mode(action_mode: str, obs_mode: str, steps: int, seed: int = 0, env_id: str = "ClothLift-v0",
+               **env_kwargs: Any) -> dict[str, float]:
+    """Time ``steps`` random steps of one mode of ``env_id``; steps/s and the physics / render / estimate shares."""
+    import gymnasium as gym
 
-    env = ClothLiftEnv(obs_mode=obs_mode, action_mode=action_mode, **env_kwargs)
+    import cloth_env  # noqa: F401
+
+    env = gym.make(env_id, obs_mode=obs_mode, action_mode=action_mode, **env_kwargs).unwrapped
     for index in range(min(4, env.start_states.pool_size or 0)):
         env.reset(options={"start_index": index})  # warm-up: fills the start-state cache, opens GL, loads torch
     env.action_space.seed(seed)
@@ -88,6 +95,10 @@ def bench_env(quick: bool = False) -> dict[str, Any]:
                 figures = bench_mode(action_mode, obs_mode, steps, checkpoint=checkpoint, start_pool_size=4)
                 for key, value in figures.items():
                     result[f"{action_mode}_{obs_mode}_{key}"] = round(value, 4) if isinstance(value, float) else value
+        for env_id, (tag, action_mode) in TASKS.items():  # the other tasks' default action, true meshes
+            figures = bench_mode(action_mode, "mesh_true", 2 if quick else 6, env_id=env_id, start_pool_size=4)
+            for key, value in figures.items():
+                result[f"{tag}_{action_mode}_mesh_true_{key}"] = round(value, 4) if isinstance(value, float) else value
     return result
 
 

@@ -207,19 +207,21 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def json_object(text: str) -> str:
+    """argparse type of ``--env-kwargs``: a JSON object (checked here, so a typo is a usage error, not a traceback)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not JSON ({err}): {text!r}") from err
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expects a JSON object such as '{{\"height_cap\": 0.4}}', got {text!r}")
+    return text
+
+
 def add_collect_subcommand(subparsers: Any) -> argparse.ArgumentParser:
     """Add ``collect`` to a ``clothlift`` subparsers object; returns its parser."""
     from cloth_env.data.ray_pool import add_ray_option
     from estimator.cli import HelpFormatter
-
-    def json_object(text: str) -> str:  # checked here, so a typo is a usage error, not a traceback
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError as err:
-            raise argparse.ArgumentTypeError(f"not JSON ({err}): {text!r}") from err
-        if not isinstance(value, dict):
-            raise argparse.ArgumentTypeError(f"expects a JSON object such as '{{\"height_cap\": 0.4}}', got {text!r}")
-        return text
 
     p = subparsers.add_parser("collect", help="run a policy in a gymnasium cloth env and write the states it visits "
                                               "as a dataset (the format of `clothlift generate`)",

@@ -153,10 +153,11 @@ ADDED_FIELDS: dict[str, Any] = {"pixel_features": 0, "pixel_resample_every": 0, 
 
 
 PRESETS: dict[str, dict[str, Any]] = {
-    # the shipped GAT, real time on a 2-core CPU (docs/results.md): narrow ResNet-18 on a 96x96 area-downsampled
-    # image, L = 15 updates with 128-wide nodes and 32-wide edge states/messages, and 16-channel pixel-aligned
+    # the shipped GAT, real time on a 2-core CPU (docs/results.md): narrow ResNet-18 on the cloth-centred 96x96
+    # height map of a 0.8 m window (estimator.network.framing), L = 6 updates (3 and 15 score the same: the
+    # README's sizing rows) with 128-wide nodes and 32-wide edge states/messages, and 16-channel pixel-aligned
     # node features from the encoder's first two stages, re-sampled where the mesh is every 3 updates
-    "default": dict(pixel_features=16, pixel_resample_every=3),
+    "default": dict(framing="cloth", message_steps=6, pixel_features=16, pixel_resample_every=3),
     # the thesis' model: 51x51 template, ResNet-34 at full width (512-D), L = 15, latent 128,
     # MeshGraphNets' two-hidden-layer MLPs; 1080x1080 depth (`clothlift generate --preset thesis`)
     # area-downsampled to 256x256 inside the model

@@ -4,7 +4,7 @@ from estimator.bench import bench_estimator
 def test_bench_reports_the_real_time_key():
     result = bench_estimator(repeats=2, batch=2, thesis=False, cuda=False)
     assert result["gat_default_batch1_hz"] > 0
-    for arch in ("gat", "mlp", "gat_global", "gat_cloth"):
+    for arch in ("gat", "mlp", "gat_global", "gat_camera"):
         assert result[f"{arch}_default_batch1_ms"] > 0 and result[f"{arch}_default_batch2_samples_per_s"] > 0
         assert result[f"{arch}_default_weights_mb"] < 25
     ratio = result["gat_over_mlp_default_batch1_latency_ratio"]

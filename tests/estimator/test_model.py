@@ -47,7 +47,7 @@ def test_thesis_preset_is_the_thesis_model():
 def test_default_preset_fits_the_checkpoint_limit():
     for arch in ("gat", "mlp"):
         c = preset_config("default", arch)
-        assert (c.grid_n, c.message_steps, c.latent) == (21, 15, 128)
+        assert (c.grid_n, c.message_steps, c.latent, c.framing) == (21, 6, 128, "cloth")
         assert count_parameters(build_model(c)) * 4 < 25e6
 
 
