@@ -37,7 +37,8 @@ def test_the_public_imports_work():
     from estimator.dataset import open_dataset
 
     assert callable(open_dataset) and ClothStateEstimator.default is not None and ClothEnv is not None
-    assert "ClothLift-v0" in gymnasium.registry and cloth_env.ENV_IDS == ("ClothLift-v0",)
+    assert cloth_env.ENV_IDS == ("ClothLift-v0", "ClothFlatten-v0", "ClothFold-v0")
+    assert all(env_id in gymnasium.registry for env_id in cloth_env.ENV_IDS)
 
 
 def test_no_layer_imports_upwards_and_the_estimator_never_imports_mujoco_or_gymnasium():

@@ -1,6 +1,6 @@
 """Action modes of the cloth tasks: how a ``Box(-1, 1)`` action moves the grippers.
 
-A task (`cloth_env.envs.base.ClothEnv`) owns one `ActionMode`; the mode checks an action, runs its physics
+A task (`cloth_env.envs.base.ClothEnv`, a `Task`) owns one `ActionMode`; the mode checks an action, runs its physics
 and reports the gripper. Modes are reusable across tasks:
 
 - `PickLift`: pick a point, lift it to a height cap and hold it until the swing settles; unless the task then
@@ -16,17 +16,24 @@ Pick points are ``action * workspace`` (m) on the table; the grasped vertex is t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from typing import Any, Protocol
 
 import numpy as np
 from gymnasium import spaces
 
 from cloth_env.sim.simulator import ClothSim
 
-if TYPE_CHECKING:
-    from cloth_env.envs.base import ClothEnv
+
+class Task(Protocol):
+    """What an action mode needs of its task (`cloth_env.envs.base.ClothEnv` is one)."""
+
+    sim: ClothSim
+
+    def score(self) -> float: ...
+
+    def is_success(self, score: float) -> bool: ...
 
 
 def move_smooth(sim: ClothSim, gripper: int, target: np.ndarray, max_speed: float) -> float:
@@ -62,7 +69,7 @@ class ActionMode:
         self.space = spaces.Box(-1.0, 1.0, shape=(self.dim,), dtype=np.float32)
         self.grasps = 0
 
-    def reset(self, task: ClothEnv) -> None:
+    def reset(self, task: Task) -> None:
         """Called at every episode start."""
         self.grasps = 0
 
@@ -83,11 +90,11 @@ class ActionMode:
         clipped = np.clip(a, -1.0, 1.0)
         return clipped, bool((clipped != a).any())
 
-    def apply(self, task: ClothEnv, action: np.ndarray) -> Outcome:
+    def apply(self, task: Task, action: np.ndarray) -> Outcome:
         """Run the action's physics on ``task.sim``."""
         raise NotImplementedError
 
-    def gripper_state(self, task: ClothEnv) -> np.ndarray:
+    def gripper_state(self, task: Task) -> np.ndarray:
         """``(4,)``: gripper x, y, z (m) and holding (1.0 / 0.0)."""
         raise NotImplementedError
 
@@ -136,7 +143,7 @@ class PickLift(ActionMode):
                 break
             previous, before = lifted, now
 
-    def apply(self, task: ClothEnv, action: np.ndarray) -> Outcome:
+    def apply(self, task: Task, action: np.ndarray) -> Outcome:
         sim = task.sim
         vertex = sim.vertex_at(action * self.workspace)
         self.lift_vertex(sim, vertex)
@@ -150,7 +157,7 @@ class PickLift(ActionMode):
                 sim.settle(self.settle_max_time, self.settle_speed_tol)
         return Outcome(vertex, score)
 
-    def gripper_state(self, task: ClothEnv) -> np.ndarray:
+    def gripper_state(self, task: Task) -> np.ndarray:
         holding = len(task.sim.grasped[0]) > 0
         position = task.sim.gripper_positions()[0] if holding else self.home
         return np.array([*position, float(holding)], dtype=np.float32)
@@ -192,7 +199,7 @@ class PickPlace(ActionMode):
         self.speed, self.settle_max_time, self.settle_speed_tol = speed, settle_max_time, settle_speed_tol
         self.home = np.array([0.0, 0.0, home_height])
 
-    def apply(self, task: ClothEnv, action: np.ndarray) -> Outcome:
+    def apply(self, task: Task, action: np.ndarray) -> Outcome:
         sim, k = task.sim, self.grippers
         points = action.reshape(2 * k, 2) * self.workspace
         picks, places = points[:k], points[k:]
@@ -240,7 +247,7 @@ class PickPlace(ActionMode):
         middle = places.mean(axis=0)
         return np.stack([middle - u * spread / 2, middle + u * spread / 2])
 
-    def gripper_state(self, task: ClothEnv) -> np.ndarray:
+    def gripper_state(self, task: Task) -> np.ndarray:
         return np.array([*self.home, 0.0], dtype=np.float32)
 
     def render_fps(self, timestep: float) -> float:
@@ -269,11 +276,11 @@ class Picker(ActionMode):
         self.home = np.array([0.0, 0.0, height])
         self.position = self.home.copy()
 
-    def reset(self, task: ClothEnv) -> None:
+    def reset(self, task: Task) -> None:
         super().reset(task)
         self.position = self.home.copy()
 
-    def apply(self, task: ClothEnv, action: np.ndarray) -> Outcome:
+    def apply(self, task: Task, action: np.ndarray) -> Outcome:
         sim, vertex = task.sim, -1
         holding = len(sim.grasped[0]) > 0
         if action[3] <= 0 and holding:
@@ -298,8 +305,20 @@ class Picker(ActionMode):
         self.position = target
         return Outcome(vertex)
 
-    def gripper_state(self, task: ClothEnv) -> np.ndarray:
+    def gripper_state(self, task: Task) -> np.ndarray:
         return np.array([*self.position, float(len(task.sim.grasped[0]) > 0)], dtype=np.float32)
 
     def render_fps(self, timestep: float) -> float:
         return 1.0 / (self.substeps * timestep)
+
+
+def pick_place_or_picker(action_mode: str, workspace: float, clearance: float, place_height: float, speed: float,
+                         settle_max_time: float, picker_step: float, picker_substeps: int, picker_height: float,
+                         grasp_reach: float, arc: float = 0.0) -> ActionMode:
+    """The action of a pick-and-place task's ``action_mode``: ``"pick_place"`` (one gripper), ``"dual_pick_place"``
+    (two) or ``"picker"``."""
+    if action_mode == "picker":
+        return Picker(float(picker_step), int(picker_substeps), float(workspace), float(picker_height),
+                      float(grasp_reach))
+    return PickPlace(float(workspace), float(clearance), float(place_height), float(speed), float(settle_max_time),
+                     arc=float(arc), grippers=2 if action_mode == "dual_pick_place" else 1)

@@ -8,7 +8,7 @@ from typing import Any
 from gymnasium.utils import EzPickle
 
 from cloth_env.data.generator import GeneratorConfig
-from cloth_env.envs.actions import Picker, PickPlace
+from cloth_env.envs.actions import pick_place_or_picker
 from cloth_env.envs.base import ClothEnv
 from cloth_env.envs.coverage import coverage_ratio
 from cloth_env.sim.config import SceneConfig
@@ -111,12 +111,8 @@ class ClothFlattenEnv(ClothEnv, EzPickle):
         if max_actions < 1 or not 0 < success_coverage <= 1.05:
             raise ValueError(f"need max_actions >= 1 and success_coverage in (0, 1.05], got {max_actions}, "
                              f"{success_coverage}")
-        if action_mode == "pick_place":
-            action = PickPlace(float(pick_workspace), float(clearance), float(place_height), float(move_speed),
-                               float(settle_max_time))
-        else:
-            action = Picker(float(picker_step), int(picker_substeps), float(pick_workspace), float(picker_height),
-                            float(grasp_reach))
+        action = pick_place_or_picker(action_mode, pick_workspace, clearance, place_height, move_speed,
+                                      settle_max_time, picker_step, picker_substeps, picker_height, grasp_reach)
         self.success_coverage = float(success_coverage)
         self.start_coverage = 0.0
         super().__init__(action, int(max_actions) if action_mode == "pick_place" else None, obs_mode=obs_mode,

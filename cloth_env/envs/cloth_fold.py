@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium.utils import EzPickle
 
 from cloth_env.data.generator import GeneratorConfig
-from cloth_env.envs.actions import Picker, PickPlace
+from cloth_env.envs.actions import pick_place_or_picker
 from cloth_env.envs.base import ClothEnv
 from cloth_env.sim.config import SceneConfig
 
@@ -35,14 +35,17 @@ def fold_halves(grid_n: int, line: str) -> tuple[np.ndarray, np.ndarray]:
     if line == "diagonal":
         a = np.flatnonzero(r > c)
         return a, c[a] * grid_n + r[a]
+    if line == "anti_diagonal":  # never a task's line; a mesh in a turned labelling shows the diagonal as it
+        a = np.flatnonzero(r + c > grid_n - 1)
+        return a, (grid_n - 1 - c[a]) * grid_n + (grid_n - 1 - r[a])
     raise ValueError(f"unknown fold line {line!r}; valid lines are {FOLD_LINES}")
 
 
 def line_direction(vertices: np.ndarray, grid_n: int, line: str) -> np.ndarray:
     """``(2,)`` unit world direction of ``line`` on the cloth ``vertices (V, 3)``, as an angle in [0, pi)."""
     g = np.asarray(vertices, dtype=np.float64).reshape(grid_n, grid_n, 3)[..., :2]
-    d = {"mid_row": g[:, -1] - g[:, 0], "mid_col": g[-1, :] - g[0, :],
-         "diagonal": g[-1:, -1:] - g[:1, :1]}[line].reshape(-1, 2).sum(axis=0)
+    d = {"mid_row": g[:, -1] - g[:, 0], "mid_col": g[-1, :] - g[0, :], "diagonal": g[-1:, -1:] - g[:1, :1],
+         "anti_diagonal": g[-1:, :1] - g[:1, -1:]}[line].reshape(-1, 2).sum(axis=0)
     angle = np.arctan2(d[1], d[0]) % np.pi
     return np.array([np.cos(angle), np.sin(angle)])
 
@@ -134,12 +137,8 @@ class ClothFoldEnv(ClothEnv, EzPickle):
             raise ValueError(f"fold_lines must be a non-empty subset of {FOLD_LINES}, got {fold_lines}")
         if max_actions < 1 or not success_gap > 0:
             raise ValueError(f"need max_actions >= 1 and success_gap > 0, got {max_actions}, {success_gap}")
-        if action_mode in ("pick_place", "dual_pick_place"):
-            action = PickPlace(float(pick_workspace), float(clearance), float(place_height), float(move_speed),
-                               float(settle_max_time), arc=float(arc), grippers=2 if action_mode[0] == "d" else 1)
-        else:
-            action = Picker(float(picker_step), int(picker_substeps), float(pick_workspace), float(picker_height),
-                            float(grasp_reach))
+        action = pick_place_or_picker(action_mode, pick_workspace, clearance, place_height, move_speed,
+                                      settle_max_time, picker_step, picker_substeps, picker_height, grasp_reach, arc)
         self.success_gap, self.fold_lines = float(success_gap), fold_lines
         self.fold_line, self.fold_start = fold_lines[0], None
         self._direction, self._start_distance = np.zeros(2), 1.0

@@ -154,8 +154,9 @@ class FlattenPolicy:
 class FoldPolicy:
     """``ClothFold-v0``: fold the half on one side of the goal line onto the other, corners first.
 
-    From the observation alone: the fold line is the one of `cloth_env.envs.cloth_fold.FOLD_LINES` whose
-    direction on the observed mesh is closest to the goal's, and the moving half is ``fold_halves(...)[0]``.
+    From the observation alone: the fold line is the one of `cloth_env.envs.cloth_fold.FOLD_LINES` (or the
+    anti-diagonal: an estimated mesh may be labelled turned) whose direction on the observed mesh is closest
+    to the goal's, and the moving half is ``fold_halves(...)[0]``.
     The first action carries the moving half's outer corners onto their partners (both at once with
     ``dual_pick_place``, one an action with ``pick_place``); each later one carries the handle (those corners
     and the outer edges' midpoints) farthest from its partner, or, once every handle lies within ``done_gap``
@@ -172,13 +173,17 @@ class FoldPolicy:
         unwrapped = _mesh_env(env, "scripted fold", "ClothFoldEnv")
         n = unwrapped.scene.cloth.grid_n
         self.n, self.layout, self.workspace = n, unwrapped.layout, unwrapped.action.workspace
-        self.grippers, self.lines, self.done_gap = unwrapped.action.grippers, FOLD_LINES, done_gap
-        self.undershoot = undershoot or {"mid_row": 0.04, "mid_col": 0.04, "diagonal": 0.05}
+        # an estimated mesh may carry a turned labelling, in which the task's diagonal is the anti-diagonal
+        self.lines = (*FOLD_LINES, "anti_diagonal")
+        self.grippers, self.done_gap = unwrapped.action.grippers, done_gap
+        self.undershoot = undershoot or {"mid_row": 0.04, "mid_col": 0.04, "diagonal": 0.05, "anti_diagonal": 0.05}
         m = n // 2
-        corners = {"mid_row": [(0, 0), (0, n - 1)], "mid_col": [(0, 0), (n - 1, 0)], "diagonal": [(n - 1, 0)]}
-        midpoints = {"mid_row": [(0, m)], "mid_col": [(m, 0)], "diagonal": [(n - 1, m), (m, 0)]}
+        corners = {"mid_row": [(0, 0), (0, n - 1)], "mid_col": [(0, 0), (n - 1, 0)], "diagonal": [(n - 1, 0)],
+                   "anti_diagonal": [(n - 1, n - 1)]}
+        midpoints = {"mid_row": [(0, m)], "mid_col": [(m, 0)], "diagonal": [(n - 1, m), (m, 0)],
+                     "anti_diagonal": [(n - 1, m), (m, n - 1)]}
         self.corners, self.handles = {}, {}
-        for line in FOLD_LINES:
+        for line in self.lines:
             a, b = fold_halves(n, line)
             partner = dict(zip(a.tolist(), b.tolist(), strict=True))
             self.corners[line] = [(r * n + c, partner[r * n + c]) for r, c in corners[line]]

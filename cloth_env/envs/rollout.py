@@ -159,7 +159,8 @@ def add_rollout_subcommand(subparsers: Any) -> Any:
                    help="random | scripted (the task's, on the observed mesh) | PATH of a stable-baselines3 model .zip")
     p.add_argument("--obs-mode", choices=("mesh_estimated", "mesh_true", "depth"), default="mesh_true",
                    help="observation mode")
-    p.add_argument("--episodes", type=int, default=50, help="episodes (episode k: start state k of the set, seed S + k)")
+    p.add_argument("--episodes", type=int, default=50,
+                   help="episodes (episode k: start state k of the set, seed S + k)")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0")
     p.add_argument("--out", default=None, help="JSON-lines file of finished episodes (rerun to resume) [default: none]")
     p.add_argument("--workers", type=int, default=1, help="parallel environment processes")

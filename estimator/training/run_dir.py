@@ -4,7 +4,7 @@ A run directory holds::
 
     train_config.json        the TrainConfig of the run
     last.safetensors/.json   the checkpoint after the latest epoch
-    best.safetensors/.json   the checkpoint with the lowest validation l1 so far
+    best.safetensors/.json   the checkpoint with the lowest validation l1 so far (mve_sym with the symmetric loss)
     train_state.pt           weights, Adam state, epoch, history: what a resumed run continues from
     metrics.csv              one row per epoch (train l1, val l1 / mve_cm / mve_sym_cm, lr, seconds)
     tensorboard/             the same scalars, when TensorBoard is installed
@@ -35,7 +35,8 @@ METRIC_COLUMNS = ("epoch", "lr", "train_l1", "val_l1", "val_mve_cm", "val_mve_sy
 
 @dataclass
 class Progress:
-    """Where a run stands: epochs completed, their metrics rows, the best validation l1 (m), wall time (s)."""
+    """Where a run stands: epochs completed, their metrics rows, the best validation score (l1 in m, or mve_sym
+    in cm for runs with the symmetric loss), wall time (s)."""
 
     epoch: int = 0
     history: list[dict[str, Any]] = field(default_factory=list)
@@ -108,16 +109,17 @@ class RunDir:
         return Progress(state["epoch"], state["history"], state["best_val_l1"], state["wall_s"])
 
     def end_epoch(self, progress: Progress, row: dict[str, Any], model: torch.nn.Module,
-                  optimizer: torch.optim.Optimizer, seconds: float, has_val: bool, info: dict[str, Any]) -> None:
-        """Record a finished epoch: checkpoints (last, and best on a new lowest ``row["val_l1"]``), the resume
+                  optimizer: torch.optim.Optimizer, seconds: float, has_val: bool, info: dict[str, Any],
+                  best_key: str = "val_l1") -> None:
+        """Record a finished epoch: checkpoints (last, and best on a new lowest ``row[best_key]``), the resume
         state, ``metrics.csv`` and TensorBoard. ``info`` goes into the checkpoints' ``training`` provenance."""
         progress.epoch = int(row["epoch"])
         progress.history.append(row)
         progress.wall_s += seconds
         info = {**info, "wall_time_s": progress.wall_s}
         save_checkpoint(self.path / "last", model, info)
-        if has_val and row["val_l1"] < progress.best_val_l1:
-            progress.best_val_l1 = row["val_l1"]
+        if has_val and row[best_key] < progress.best_val_l1:
+            progress.best_val_l1 = row[best_key]
             save_checkpoint(self.path / "best", model, info)
         _atomic_torch_save({"epoch": progress.epoch, "model": model.state_dict(), "optimizer": optimizer.state_dict(),
                             "best_val_l1": progress.best_val_l1, "history": progress.history,
@@ -136,7 +138,7 @@ class RunDir:
 
 
 def run_checkpoint(out: str | os.PathLike) -> Path:
-    """The weights a training run in ``out`` stands for: ``best.safetensors`` (lowest validation l1), or
+    """The weights a training run in ``out`` stands for: ``best.safetensors`` (lowest validation score), or
     ``last.safetensors`` when the data has no val split."""
     best = checkpoint_paths(Path(out) / "best")[0]
     return best if best.exists() else checkpoint_paths(Path(out) / "last")[0]

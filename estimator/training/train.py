@@ -272,7 +272,8 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
             raised there stops the run, which ``resume=True`` then continues).
 
     Returns:
-        ``out/best.safetensors`` (lowest validation l1), or ``out/last.safetensors`` without a val split.
+        ``out/best.safetensors`` (lowest validation l1; mve_sym with the symmetric loss), or
+        ``out/last.safetensors`` without a val split.
     """
     if config.threads is not None:
         torch.set_num_threads(config.threads)
@@ -317,8 +318,10 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
         row = {"epoch": epoch + 1, "lr": lr, "train_l1": train_l1, "val_l1": val["l1"], "val_mve_cm": val["mve_cm"],
                "val_mve_sym_cm": val["mve_sym_cm"], "epoch_seconds": seconds,
                "train_seconds_per_sample": train_s / len(depth)}
+        # a symmetric loss lets the mesh take any grid labelling, which the as-generated l1 would count as error
         run.end_epoch(progress, row, model, optimizer, seconds, has_val=len(val_depth) > 0,
-                      info={**provenance, "epoch": epoch + 1, "val": val, "train_l1_augmented": train_l1})
+                      info={**provenance, "epoch": epoch + 1, "val": val, "train_l1_augmented": train_l1},
+                      best_key="val_mve_sym_cm" if config.symmetric_loss else "val_l1")
         if config.progress:
             tqdm.write(f"epoch {epoch + 1}/{config.epochs} lr {lr:.0e} train_l1 {train_l1:.4f} m  val_l1 "
                        f"{val['l1']:.4f} m  val_mve {val['mve_cm']:.2f} cm  ({seconds:.0f} s)", file=sys.stderr)
