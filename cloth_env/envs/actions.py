@@ -239,7 +239,7 @@ class PickPlace(ActionMode):
     def _keep_line(places: np.ndarray, a: np.ndarray, b: np.ndarray, rest: float) -> np.ndarray:
         """Place points ``(2, 2)`` moved so that the grippers' line keeps the direction of ``b - a`` (the grasped
         vertices' xy) and their distance stays between ``rest`` (their distance on the flat cloth) and the smaller of
-        today's and ``0.3 rest``; the middle is kept."""
+        their current distance and ``0.3 rest``; the middle is kept."""
         now = float(np.linalg.norm(b - a))
         u = (b - a) / max(now, 1e-9)
         wanted = float((places[1] - places[0]) @ u)
