@@ -71,8 +71,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=None)
     args = parser.parse_args()
     out = Path(args.out)
-    table = out / "ablation.json"  # rows run earlier (perhaps by another process) stay in the table
-    results = json.loads(table.read_text()) if table.exists() else {}
+    table = out / "ablation.json"
+    results = {}
     for name in args.rows:
         _, overrides, fields = ROWS[name]
         run = out / name
@@ -86,7 +86,7 @@ def main() -> None:
         seconds = sum(float(line.split(",")[6]) for line in metrics.read_text().splitlines()[1:])
         results[name]["train_hours"] = seconds / 3600
         print(name, json.dumps(results[name]), flush=True)
-    if table.exists():  # another process may have added rows meanwhile
+    if table.exists():  # rows run earlier, or by another process meanwhile, stay in the table
         results = {**json.loads(table.read_text()), **results}
     lines = ["| row | test mve_sym (cm) | edge_strain | 25 % rect | 25 % arm | 3 % missing | turned views | "
              "training (h) |", "|---|---|---|---|---|---|---|---|"]

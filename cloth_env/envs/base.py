@@ -241,19 +241,16 @@ class ClothEnv(gym.Env):
                                "simulation must be reset)")
         action, clipped = self.action.check(action)
         self._actions += 1
-        outcome = None
         try:
             with self._timer("physics"):
                 outcome = self.action.apply(self, action)
         except SimulationUnstableError:
             self._needs_reset = True
-            score = self.unstable_score()
-            info = self._info(score, False, -1, clipped, unstable=True)
-            return self._last_obs.copy(), float(sum(info[k] for k in self._reward_keys)), False, True, info
+            info, reward = self._info(self.unstable_score(), False, -1, clipped, unstable=True)
+            return self._last_obs.copy(), reward, False, True, info
         score = outcome.score if outcome.score is not None else self.score()
         success = self.is_success(score)
-        info = self._info(score, success, outcome.vertex, clipped)
-        reward = sum(info[k] for k in self._reward_keys)
+        info, reward = self._info(score, success, outcome.vertex, clipped)
         truncated = not success and self.max_actions is not None and self._actions >= self.max_actions
         self._needs_reset = success or truncated
         obs = self.observe()
@@ -261,12 +258,13 @@ class ClothEnv(gym.Env):
         return obs, float(reward), bool(success), bool(truncated), info
 
     def _info(self, score: float, success: bool, vertex: int, clipped: bool, unstable: bool = False
-              ) -> dict[str, Any]:
+              ) -> tuple[dict[str, Any], float]:
+        """The step's ``info`` and its reward, the sum of the task's reward terms."""
         rewards = self.rewards(score, success)
-        self._reward_keys = tuple(rewards)
-        return {**self.task_info(score), "score": float(score), "is_success": bool(success), **rewards,
+        info = {**self.task_info(score), "score": float(score), "is_success": bool(success), **rewards,
                 "sim_unstable": unstable, "attempt": self.action.grasps, "grasped_vertex": int(vertex),
                 "action_clipped": clipped}
+        return info, float(sum(rewards.values()))
 
     def observe(self) -> np.ndarray:
         """The observation of the current state (float32, inside ``observation_space``)."""

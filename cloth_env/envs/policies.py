@@ -296,27 +296,36 @@ def make_policy(spec: str, env: gym.Env, seed: int | None = None) -> Policy:
     return SB3Policy(model, normalize=load_normalize(spec))
 
 
+def run_episode(env: gym.Env, policy: Policy, seed: int, options: dict[str, Any] | None = None) -> dict[str, Any]:
+    """One episode: ``env.reset(seed=seed, options=options)``, the policy reset with ``seed``, then its actions to
+    the end. Returns ``start_score``, ``final_score`` (``info["score"]``), ``return``, ``steps``, ``success``,
+    ``sim_unstable`` and ``seconds``."""
+    import time
+
+    started = time.perf_counter()
+    obs, info = env.reset(seed=int(seed), options=options)
+    if hasattr(policy, "reset"):
+        policy.reset(int(seed))
+    start_score, total, steps, done = float(info["score"]), 0.0, 0, False
+    while not done:
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        total, steps, done = total + float(reward), steps + 1, terminated or truncated
+    return {"start_score": start_score, "final_score": float(info["score"]), "return": total, "steps": steps,
+            "success": bool(info["is_success"]), "sim_unstable": bool(info["sim_unstable"]),
+            "seconds": time.perf_counter() - started}
+
+
 def evaluate(env: gym.Env, policy: Policy, seeds: Sequence[int]) -> dict[str, Any]:
-    """Run one episode per seed (``env.reset(seed=s)``); success rate and per-episode figures.
+    """Run one episode per seed (`run_episode`); success rate and per-episode figures.
 
     Returns:
         ``success_rate``, ``mean_return``, ``mean_steps``, ``mean_final_lifted`` and the lists
         ``successes``, ``returns``, ``steps``, ``final_lifted``, ``sim_unstable`` (one entry per seed).
     """
-    out: dict[str, list] = {"successes": [], "returns": [], "steps": [], "final_lifted": [], "sim_unstable": []}
-    for seed in seeds:
-        obs, info = env.reset(seed=int(seed))
-        if hasattr(policy, "reset"):
-            policy.reset(int(seed))
-        total, steps, done = 0.0, 0, False
-        while not done:
-            obs, reward, terminated, truncated, info = env.step(policy(obs))
-            total, steps, done = total + float(reward), steps + 1, terminated or truncated
-        out["successes"].append(bool(info["is_success"]))
-        out["returns"].append(total)
-        out["steps"].append(steps)
-        out["final_lifted"].append(float(info["lifted_fraction"]))
-        out["sim_unstable"].append(bool(info["sim_unstable"]))
+    records = [run_episode(env, policy, seed) for seed in seeds]
+    out = {"successes": [r["success"] for r in records], "returns": [r["return"] for r in records],
+           "steps": [r["steps"] for r in records], "final_lifted": [r["final_score"] for r in records],
+           "sim_unstable": [r["sim_unstable"] for r in records]}
     n = max(1, len(seeds))
     return {"episodes": len(seeds), "success_rate": sum(out["successes"]) / n, "mean_return": sum(out["returns"]) / n,
             "mean_steps": sum(out["steps"]) / n, "mean_final_lifted": sum(out["final_lifted"]) / n, **out}

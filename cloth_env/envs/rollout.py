@@ -32,22 +32,13 @@ def _make(env_id: str, policy: str, obs_mode: str, env_kwargs: dict[str, Any], s
 
 
 def run_episode(env: Any, policy: Any, seed: int, index: int) -> dict[str, Any]:
-    """Episode ``index`` of a run, reset with ``seed``; its JSON-able record."""
+    """Episode ``index`` of a run, reset with ``seed`` (from start state ``index`` of a finite set); its record."""
+    from cloth_env.envs.policies import run_episode as episode
+
     unwrapped = env.unwrapped
     pool = unwrapped.start_states.pool_size if unwrapped.start_states.source != "cache" else None
-    options = {"start_index": index % pool} if pool else None
-    started = time.perf_counter()
-    obs, info = env.reset(seed=seed, options=options)
-    if hasattr(policy, "reset"):
-        policy.reset(seed)
-    start_score, total, steps, done = float(info["score"]), 0.0, 0, False
-    while not done:
-        obs, reward, terminated, truncated, info = env.step(policy(obs))
-        total, steps, done = total + float(reward), steps + 1, terminated or truncated
-    return {"episode": index, "seed": seed, "start_index": unwrapped.start_index, "start_score": start_score,
-            "final_score": float(info["score"]), "return": total, "steps": steps,
-            "success": bool(info["is_success"]), "sim_unstable": bool(info["sim_unstable"]),
-            "seconds": time.perf_counter() - started}
+    record = episode(env, policy, seed, {"start_index": index % pool} if pool else None)
+    return {"episode": index, "seed": seed, "start_index": unwrapped.start_index, **record}
 
 
 def _init(env_id: str, policy: str, obs_mode: str, env_kwargs: dict[str, Any], seed: int) -> None:
