@@ -1,6 +1,6 @@
-"""Compare policies on ``ClothLift-v0`` over the same seeded episodes; write a markdown and a JSON table.
+"""Compare policies on a cloth task over the same seeded episodes; write a markdown and a JSON table.
 
-Rows (same seeds, so the same start states, for every row):
+Rows on ``ClothLift-v0`` (same seeds, so the same start states, for every row):
 
 | policy                     | observation       | what it does                                           |
 |----------------------------|-------------------|--------------------------------------------------------|
@@ -18,6 +18,17 @@ Usage::
 ``--rows`` evaluates only some rows (keys ``random``, ``centre_estimated``, ``sb3_estimated``, ``sb3_true``,
 ``centre_true``) and keeps the other rows of an existing ``OUT/table.json``, so rows can be computed in
 separate runs (e.g. the scripted rows while the agents still train).
+
+``--env ClothFlatten-v0`` or ``--env ClothFold-v0`` builds the task's table from `clothlift rollout` runs on its
+shipped evaluation set (episode ``k`` from state ``k``, seed ``--seed + k``; ``--seed`` defaults to 0 there),
+one resumable ``OUT/{task}_{row}.jsonl`` per row (``flatten`` / ``fold``), and writes
+``OUT/{task}_table.md`` and ``.json``. Rows: ``random``, ``scripted_estimated``, ``sb3_estimated``
+(``--sb3-estimated``), ``scripted_true``. The figures in the README::
+
+    python examples/compare_policies.py --env ClothFlatten-v0 --episodes 50 --out docs/results/tasks \
+        --sb3-estimated runs/sac_flatten_mesh_estimated/model.zip --workers 2
+    python examples/compare_policies.py --env ClothFold-v0 --episodes 50 --out docs/results/tasks \
+        --rows random scripted_estimated scripted_true --workers 2
 """
 
 from __future__ import annotations
@@ -29,7 +40,13 @@ from pathlib import Path
 from typing import Any
 
 ROWS = ("random", "centre_estimated", "sb3_estimated", "sb3_true", "centre_true")
-"""Row keys, in table order."""
+"""Row keys of the ``ClothLift-v0`` table, in table order."""
+
+TASK_ROWS = ("random", "scripted_estimated", "sb3_estimated", "scripted_true")
+"""Row keys of the flatten and fold tables, in table order."""
+
+TASKS = {"ClothFlatten-v0": ("flatten", "final coverage"), "ClothFold-v0": ("fold", "final fold score")}
+"""Tasks with a rollout table: (file prefix, what their score is)."""
 
 
 def compare(episodes: int = 100, seed: int = 10_000, sb3_estimated: str | None = None, sb3_true: str | None = None,
@@ -86,17 +103,72 @@ def markdown(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def compare_task(env_id: str, rows: tuple[str, ...] = TASK_ROWS, episodes: int = 50, seed: int = 0,
+                 out: str | Path = "runs/compare", sb3_estimated: str | None = None, workers: int = 1
+                 ) -> list[dict[str, Any]]:
+    """One row per policy of ``rows`` on ``env_id`` (a key of `TASKS`), each a `clothlift rollout` summary
+    (resumed from ``OUT/{task}_{row}.jsonl``) with ``row``, ``policy``, ``obs_mode`` and ``file``."""
+    from cloth_env.envs.rollout import rollout
+
+    prefix = TASKS[env_id][0]
+    spec = {"random": ("random", "random", "mesh_true"),
+            "scripted_estimated": ("scripted", "scripted", "mesh_estimated"),
+            "sb3_estimated": ("SB3 SAC", sb3_estimated, "mesh_estimated"),
+            "scripted_true": ("scripted (oracle)", "scripted", "mesh_true")}
+    table = []
+    for key in rows:
+        name, policy, obs_mode = spec[key]
+        if policy is None:
+            table.append({"row": key, "policy": name, "obs_mode": obs_mode, "note": "no model given"})
+            continue
+        path = Path(out) / f"{prefix}_{key}.jsonl"
+        summary = rollout(env_id, policy, obs_mode, episodes, seed, path, workers, progress=True)
+        table.append({**summary, "row": key, "policy": name, "source": policy, "file": path.name})
+    return table
+
+
+def task_markdown(env_id: str, rows: list[dict[str, Any]]) -> str:
+    """The task table: one line per row of `compare_task`."""
+    score = TASKS[env_id][1]
+    lines = [f"| policy | observation | episodes | success rate | mean {score} (start) | mean actions |",
+             "|---|---|---|---|---|---|"]
+    for r in rows:
+        if "success_rate" not in r:
+            lines.append(f"| {r['policy']} | {r['obs_mode']} | ({r['note']}) | | | |")
+        else:
+            lines.append(f"| {r['policy']} | `{r['obs_mode']}` | {r['episodes']} | {100 * r['success_rate']:.0f} % "
+                         f"| {r['mean_final_score']:.3f} ({r['mean_start_score']:.3f}) | {r['mean_steps']:.2f} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=100)
-    parser.add_argument("--seed", type=int, default=10_000, help="first episode seed")
+    parser.add_argument("--env", default="ClothLift-v0", choices=["ClothLift-v0", *TASKS])
+    parser.add_argument("--episodes", type=int, default=None, help="episodes a row [100; tasks 50]")
+    parser.add_argument("--seed", type=int, default=None, help="first episode seed [10000; tasks 0]")
+    parser.add_argument("--workers", type=int, default=1, help="processes a task row (flatten and fold)")
     parser.add_argument("--sb3-estimated", default=None, help="SB3 model trained on mesh_estimated")
     parser.add_argument("--sb3-true", default=None, help="SB3 model trained on mesh_true")
     parser.add_argument("--env-kwargs", type=json.loads, default={}, help="JSON keywords of gymnasium.make")
     parser.add_argument("--out", default="runs/compare", help="output directory (table.md, table.json)")
-    parser.add_argument("--rows", nargs="+", choices=ROWS, default=list(ROWS),
+    parser.add_argument("--rows", nargs="+", choices=sorted({*ROWS, *TASK_ROWS}), default=None,
                         help="rows to evaluate; the other rows of an existing OUT/table.json are kept")
     args = parser.parse_args(argv)
+    if args.env in TASKS:
+        rows = tuple(args.rows or TASK_ROWS)
+        if not set(rows) <= set(TASK_ROWS):
+            parser.error(f"--env {args.env} has the rows {list(TASK_ROWS)}")
+        table = compare_task(args.env, rows, args.episodes or 50, args.seed or 0, args.out, args.sb3_estimated,
+                             args.workers)
+        out, prefix = Path(args.out), TASKS[args.env][0]
+        (out / f"{prefix}_table.md").write_text(task_markdown(args.env, table) + "\n")
+        (out / f"{prefix}_table.json").write_text(json.dumps(table, indent=1))
+        print(task_markdown(args.env, table))
+        return 0
+    args.rows = args.rows or list(ROWS)
+    if not set(args.rows) <= set(ROWS):
+        parser.error(f"--env ClothLift-v0 has the rows {list(ROWS)}")
+    args.episodes, args.seed = args.episodes or 100, 10_000 if args.seed is None else args.seed
     rows = compare(args.episodes, args.seed, args.sb3_estimated, args.sb3_true, args.env_kwargs, tuple(args.rows))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,5 @@
-"""Train a stable-baselines3 SAC agent on ``ClothLift-v0``, plot its learning curve, evaluate it.
+"""Train a stable-baselines3 SAC agent on a cloth task (``ClothLift-v0`` by default), plot its learning curve,
+evaluate it.
 
 Why SAC and not PPO: a ``pick_lift`` step costs about a second of CPU (the cloth physics), episodes are 1
 to 3 steps, and the action is a continuous 2-D pick point, so the budget is a few thousand environment
@@ -28,6 +29,16 @@ Usage (the runs in docs/results.md: 2,500 steps each, one core each, 60 to 100 m
     python examples/train_sb3.py --obs-mode mesh_true --timesteps 2500 --n-envs 1 --gradient-steps 1 \
         --out runs/sac_mesh_true --env-kwargs '{"start_pool_size": 100, "success_bonus": 1.0}'
 
+On ``ClothFlatten-v0`` (``--env-id``), a ``pick_place`` step costs 2 to 10 s and an episode is up to 10 of
+them, so a 2-hour run sees about 700 steps; it trains on the committed crumpled states (seed 2027, disjoint
+from the evaluation set's 5151), stops at its time budget, and is evaluated like ``clothlift rollout`` on the
+task's shipped evaluation set (``OUT/eval.jsonl``, resumable)::
+
+    python examples/train_sb3.py --env-id ClothFlatten-v0 --obs-mode mesh_estimated --timesteps 5000 \
+        --n-envs 1 --gradient-steps 2 --learning-starts 100 --gamma 0.95 --checkpoint-every 50 \
+        --time-limit-minutes 115 --eval-episodes 50 --eval-seed 0 --eval-workers 2 \
+        --out runs/sac_flatten_mesh_estimated --env-kwargs '{"start_states": "datasets/crumpled"}'
+
 Writes ``OUT/checkpoint/`` as it trains (``--resume`` continues an interrupted run from it),
 ``OUT/model.zip``, ``OUT/vecnormalize.pkl`` (observation statistics), ``OUT/monitor/*.monitor.csv``,
 ``OUT/learning_curve.png`` and ``OUT/results.json`` (the success rate over ``eval_episodes`` seeded
@@ -49,6 +60,8 @@ from typing import Any
 class TrainConfig:
     """One training run."""
 
+    env_id: str = "ClothLift-v0"
+    """The task: ``ClothLift-v0``, ``ClothFlatten-v0`` or ``ClothFold-v0``."""
     obs_mode: str = "mesh_estimated"
     """Observation mode: ``mesh_estimated``, ``mesh_true`` or ``depth``."""
     timesteps: int = 4000
@@ -64,9 +77,15 @@ class TrainConfig:
     eval_seed: int = 10_000
     """First evaluation seed."""
     eval_pool_seed: int = 1
-    """``start_pool_seed`` of the evaluation env: a start-state pool disjoint from training's (seed 0)."""
+    """``ClothLift-v0``: ``start_pool_seed`` of the evaluation env, a start-state pool disjoint from training's
+    (seed 0). The other tasks evaluate on their shipped evaluation set (``start_states="eval"``, episode ``k``
+    from state ``k``, as ``clothlift rollout`` does)."""
+    eval_start_states: str = "eval"
+    """The start states of the evaluation episodes of tasks other than ``ClothLift-v0`` (``start_states``)."""
+    eval_workers: int = 1
+    """Processes for the evaluation episodes of the tasks with a shipped evaluation set."""
     env_kwargs: dict[str, Any] = field(default_factory=dict)
-    """Further ``gymnasium.make("ClothLift-v0", ...)`` keywords (e.g. ``checkpoint``, ``start_states``)."""
+    """Further ``gymnasium.make(env_id, ...)`` keywords (e.g. ``checkpoint``, ``start_states``)."""
     learning_starts: int = 200
     """Random-action steps before learning starts."""
     batch_size: int = 256
@@ -90,6 +109,9 @@ class TrainConfig:
     obs) are 10.6 GB. A resumed run keeps the capacity it started with."""
     checkpoint_every: int = 250
     """Save model, replay buffer and observation statistics to ``OUT/checkpoint/`` every this many steps."""
+    time_limit_minutes: float = 0.0
+    """Stop training after this many minutes of this invocation (0: no limit), then save and evaluate as after
+    ``timesteps``; ``--resume`` continues such a run."""
     resume: bool = False
     """Continue from ``OUT/checkpoint/`` (an interrupted run) up to ``timesteps`` in all."""
     normalize_obs: bool = True
@@ -116,8 +138,10 @@ def read_monitor(monitor_dir: Path) -> list[dict[str, float]]:
     return sorted(episodes, key=lambda e: e["t"])
 
 
-def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50) -> dict[str, list[float]]:
-    """Episode return and success (rolling mean over ``window`` episodes) against timesteps, as a PNG."""
+def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50, title: str = "SAC on ClothLift-v0"
+                        ) -> dict[str, list[float]]:
+    """Episode return and success (rolling mean over ``window`` episodes) against timesteps, as a PNG (none
+    before the first finished episode)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -128,6 +152,8 @@ def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50) -> dict
     steps = np.cumsum([e["l"] for e in episodes])
     returns = np.array([e["r"] for e in episodes], dtype=float)
     success = np.array([e["is_success"] for e in episodes], dtype=float)
+    if len(returns) == 0:  # no episode finished yet: nothing to plot
+        return {"timesteps": [], "returns": [], "successes": []}
     k = max(1, min(window, len(returns)))
     smooth = lambda x: np.convolve(x, np.ones(k) / k, mode="valid")  # noqa: E731
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
@@ -135,7 +161,7 @@ def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50) -> dict
     ax[0].set(xlabel="environment steps", ylabel=f"episode return ({k}-episode mean)")
     ax[1].plot(steps[k - 1:], smooth(success))
     ax[1].set(xlabel="environment steps", ylabel=f"success rate ({k}-episode mean)", ylim=(-0.02, 1.02))
-    fig.suptitle(f"SAC on ClothLift-v0 ({path.parent.name})")
+    fig.suptitle(f"{title} ({path.parent.name})")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -159,19 +185,22 @@ def save_sac_checkpoint(model: Any, directory: Path) -> None:
         (directory / f"tmp_{name}").replace(directory / name)
 
 
-def _checkpoint_callback(directory: Path, every: int) -> Any:
-    """An SB3 callback calling `save_sac_checkpoint` every ``every`` steps."""
+def _checkpoint_callback(directory: Path, every: int, time_limit_s: float = 0.0) -> Any:
+    """An SB3 callback calling `save_sac_checkpoint` every ``every`` steps, and stopping the run (after a last
+    checkpoint) once ``time_limit_s`` seconds have passed (0: never)."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Checkpoint(BaseCallback):
         def _init_callback(self) -> None:
             self.last = self.num_timesteps  # a resumed run counts on from its checkpoint
+            self.started = time.time()
 
         def _on_step(self) -> bool:
-            if self.num_timesteps - self.last >= every:
+            out_of_time = time_limit_s > 0 and time.time() - self.started >= time_limit_s
+            if self.num_timesteps - self.last >= every or out_of_time:
                 self.last = self.num_timesteps
                 save_sac_checkpoint(self.model, directory)
-            return True
+            return not out_of_time
 
     return Checkpoint()
 
@@ -200,7 +229,7 @@ def train(config: TrainConfig) -> dict[str, Any]:
     # monitor files, so the learning curve covers the whole run; the module-qualified id makes each
     # spawned worker import cloth_env (which registers the env)
     env_seed = config.seed + (model.num_timesteps if resuming else 0)
-    venv = make_vec_env("cloth_env:ClothLift-v0", n_envs=config.n_envs, seed=env_seed, env_kwargs=env_kwargs,
+    venv = make_vec_env(f"cloth_env:{config.env_id}", n_envs=config.n_envs, seed=env_seed, env_kwargs=env_kwargs,
                         monitor_dir=str(out / "monitor"),
                         monitor_kwargs={"info_keywords": ("is_success",), "override_existing": not resuming},
                         vec_env_cls=SubprocVecEnv if config.n_envs > 1 else DummyVecEnv,
@@ -220,18 +249,27 @@ def train(config: TrainConfig) -> dict[str, Any]:
                     device="cpu", verbose=0)
     started = time.time()
     model.learn(total_timesteps=max(0, config.timesteps - model.num_timesteps), progress_bar=False,
-                reset_num_timesteps=not resuming, callback=_checkpoint_callback(checkpoint, config.checkpoint_every))
+                reset_num_timesteps=not resuming,
+                callback=_checkpoint_callback(checkpoint, config.checkpoint_every, 60 * config.time_limit_minutes))
     train_seconds = time.time() - started
     venv.close()
     model.save(out / "model.zip")
     if normalize is not None:
         normalize.save(str(out / NORMALIZE_FILE))
-    curve = plot_learning_curve(out / "monitor", out / "learning_curve.png")
-    env = gym.make("ClothLift-v0", **{**env_kwargs, "start_pool_seed": config.eval_pool_seed})
+    curve = plot_learning_curve(out / "monitor", out / "learning_curve.png", title=f"SAC on {config.env_id}")
     started = time.time()
-    evaluation = evaluate(env, SB3Policy(model, normalize=normalize),
-                          range(config.eval_seed, config.eval_seed + config.eval_episodes))
-    env.close()
+    if config.env_id == "ClothLift-v0":
+        env = gym.make(config.env_id, **{**env_kwargs, "start_pool_seed": config.eval_pool_seed})
+        evaluation = evaluate(env, SB3Policy(model, normalize=normalize),
+                              range(config.eval_seed, config.eval_seed + config.eval_episodes))
+        env.close()
+    else:  # the task's shipped evaluation set, resumable episode by episode (OUT/eval.jsonl)
+        from cloth_env.envs.rollout import rollout
+
+        eval_kwargs = {**{k: v for k, v in config.env_kwargs.items() if k not in ("obs_mode", "start_pool_size")},
+                       "start_states": config.eval_start_states}
+        evaluation = rollout(config.env_id, str(out / "model.zip"), config.obs_mode, config.eval_episodes,
+                             config.eval_seed, out / "eval.jsonl", config.eval_workers, eval_kwargs)
     results = {"config": dataclasses.asdict(config), "train_seconds": train_seconds, "resumed": resuming,
                "timesteps_done": model.num_timesteps,
                "eval_seconds": time.time() - started, "train_episodes": len(curve["returns"]),
@@ -262,4 +300,5 @@ def parse_args(argv: list[str] | None = None) -> TrainConfig:
 
 if __name__ == "__main__":
     result = train(parse_args())
-    print(json.dumps({k: result[k] for k in ("success_rate", "train_seconds", "eval_seconds", "train_episodes")}))
+    keys = ("success_rate", "mean_final_score", "train_seconds", "eval_seconds", "train_episodes")
+    print(json.dumps({k: result.get(k, result["evaluation"].get(k)) for k in keys}))

@@ -87,19 +87,23 @@ class TrueCentrePolicy:
         return _pick_action(self.env.sim.vertices()[self.centre, :2], self.env.pick_workspace)
 
 
-def fit_flat(mesh: np.ndarray, template_xy: np.ndarray, max_shift: float) -> np.ndarray:
+def fit_flat(mesh: np.ndarray, template_xy: np.ndarray, max_shift: float,
+             weights: np.ndarray | None = None) -> np.ndarray:
     """``(V, 2)``: where a flat cloth fitted to ``mesh (V, 3)`` would put each vertex.
 
     The template's xy ``(V, 2)`` is turned (or mirrored: a cloth may lie upside down) and moved by the
-    least-squares 2D rigid fit to the mesh's xy (Kabsch); its centre is then pulled to within ``max_shift``
-    (m) of the table's centre, so that the spread cloth stays in reach and in view.
+    least-squares 2D rigid fit to the mesh's xy (Kabsch, each vertex weighted by ``weights (V,)``, default
+    equal); its centre is then pulled to within ``max_shift`` (m) of the table's centre, so that the spread
+    cloth stays in reach and in view.
     """
     x = np.asarray(mesh, dtype=np.float64)[:, :2]
     p = np.asarray(template_xy, dtype=np.float64)
-    pc, xc = p - p.mean(0), x - x.mean(0)
-    u, _, vt = np.linalg.svd(pc.T @ xc)
+    w = np.ones(len(x)) if weights is None else np.asarray(weights, dtype=np.float64)
+    w = w / w.sum()
+    pm, centre = w @ p, w @ x
+    pc, xc = p - pm, x - centre
+    u, _, vt = np.linalg.svd((pc * w[:, None]).T @ xc)
     rotation = u @ vt  # the orthogonal Procrustes solution, mirror images allowed: pc @ rotation ~ xc
-    centre = x.mean(0)
     norm = float(np.linalg.norm(centre))
     if norm > max_shift:
         centre = centre * (max_shift / norm)
@@ -133,7 +137,8 @@ class FlattenPolicy:
     estimator's cost. ``max_shift`` (m): how far from the table's centre the fitted cloth may lie.
     """
 
-    def __init__(self, env: gym.Env, max_shift: float = 0.05):
+    def __init__(self, env: gym.Env, max_shift: float = 0.05, anchor_height: float | None = 0.004,
+                 anchor_weight: float = 0.1):
         unwrapped = _mesh_env(env, "scripted flatten", "ClothFlattenEnv")
         cloth = unwrapped.scene.cloth
         t = np.linspace(-cloth.side / 2, cloth.side / 2, cloth.grid_n)
@@ -141,10 +146,17 @@ class FlattenPolicy:
         self.template = np.stack([gx.ravel(), gy.ravel()], axis=1)
         self.layout, self.radius = unwrapped.layout, cloth.grasp_radius
         self.workspace, self.max_shift = unwrapped.action.workspace, max_shift
+        self.anchor_height, self.anchor_weight = anchor_height, anchor_weight
+
+    def weights(self, mesh: np.ndarray) -> np.ndarray | None:
+        if self.anchor_height is None:
+            return None
+        z = mesh[:, 2]
+        return np.where(z <= z.min() + self.anchor_height, 1.0, self.anchor_weight)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         mesh = self.layout.split(obs)["mesh"]
-        target = fit_flat(mesh, self.template, self.max_shift)
+        target = fit_flat(mesh, self.template, self.max_shift, self.weights(mesh))
         gap = np.linalg.norm(target - mesh[:, :2], axis=1)
         gap[~top_vertices(mesh, self.radius)] = -1.0
         i = int(np.argmax(gap))

@@ -17,3 +17,22 @@ def test_compare_evaluates_the_chosen_rows_and_merges_them_with_earlier_ones(sma
     assert merged[2] is rows[0]  # the new row replaces the earlier one of its key
     assert "| random |" not in compare_policies.markdown(rows) and "| scripted, true centre |" in \
         compare_policies.markdown(rows)
+
+
+def test_task_table_is_built_from_rollout_records(tmp_path, load_example):
+    """A task row whose episodes are all recorded is read back, not rerun: the committed oracle fold run."""
+    import json
+    import shutil
+    from pathlib import Path
+
+    compare_policies = load_example("compare_policies")
+    results = Path(__file__).parents[2] / "docs" / "results" / "tasks"
+    shutil.copy(results / "fold_scripted_true.jsonl", tmp_path)
+    rows = compare_policies.compare_task("ClothFold-v0", ("sb3_estimated", "scripted_true"), episodes=50,
+                                         out=tmp_path)
+    assert rows[0]["note"] == "no model given"
+    recorded = json.loads((results / "fold_scripted_true.json").read_text())
+    for key in ("episodes", "success_rate", "mean_final_score", "mean_steps"):
+        assert rows[1][key] == recorded[key], key
+    table = compare_policies.task_markdown("ClothFold-v0", rows)
+    assert "| scripted (oracle) | `mesh_true` | 50 | 92 % |" in table and "final fold score" in table

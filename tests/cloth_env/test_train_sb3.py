@@ -33,3 +33,19 @@ def test_train_sb3_saves_evaluates_and_resumes_an_interrupted_run(small_kwargs, 
     assert len(episodes) > episodes_before  # appended to the earlier episodes, not overwritten
     assert [e["t"] for e in episodes] == sorted(e["t"] for e in episodes)
     assert sum(e["l"] for e in episodes) <= 12
+
+
+def test_train_sb3_on_a_task_stops_at_its_time_limit_and_evaluates_with_rollout(small_kwargs, env_files, tmp_path,
+                                                                                load_example):
+    train_sb3 = load_example("train_sb3")
+    kwargs = small_kwargs("mesh_true", "pick_place")
+    config = train_sb3.TrainConfig(env_id="ClothFlatten-v0", obs_mode="mesh_true", timesteps=50, n_envs=1,
+                                   out=str(tmp_path / "run"), eval_episodes=1, env_kwargs=kwargs, learning_starts=2,
+                                   batch_size=2, net_arch=(8,), time_limit_minutes=1e-6,
+                                   eval_start_states=str(env_files["start_states"]))
+    result = train_sb3.train(config)
+    assert result["timesteps_done"] == 1  # stopped after its first step, and saved
+    assert (tmp_path / "run" / "checkpoint" / "model.zip").is_file()
+    lines = (tmp_path / "run" / "eval.jsonl").read_text().splitlines()
+    assert len(lines) == 2  # the run's settings and its one episode (resumable, as clothlift rollout writes)
+    assert result["evaluation"]["episodes"] == 1 and 0.0 <= result["evaluation"]["mean_final_score"] <= 1.0
