@@ -4,8 +4,9 @@ Writes the same format as ``clothlift generate`` (`estimator.dataset.storage`), 
 the states a user's own policy produces: one sample per observation of an episode (``step`` 0 is the start
 state, ``step`` t the state after the t-th action), ``depth`` from the environment's camera and the
 simulator's true ``vertices``. ``action`` encodes the action that led to the sample as the dataset's
-``(2, 5)`` rows: ``pick_lift`` gives ``[pick_x, pick_y, height_cap, 0, 0]`` (m), ``picker`` gives the picker's
-``[x, y, z]`` after the step and NaN drags; the start state and the unused second hand are NaN.
+``(2, 5)`` rows: ``pick_lift`` gives ``[pick_x, pick_y, height_cap, 0, 0]`` (m), ``pick_place`` one row per
+gripper ``[pick_x, pick_y, place_x, place_y, 0]`` (m, as commanded), ``picker`` the picker's ``[x, y, z]``
+after the step and NaN drags; the start state and an unused second hand are NaN.
 
 Shard ``k`` holds episodes ``k * EPISODES_PER_SHARD + j`` reset with seeds drawn from ``(seed, k, j)``, so the
 data does not depend on the worker count and an interrupted run resumes by collecting only the shards
@@ -52,6 +53,11 @@ def _encode_action(env: Any, action: np.ndarray) -> np.ndarray:
     a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
     if env.action_mode == "pick_lift":
         row[0] = [*(a * env.pick_workspace), env.height_cap, 0.0, 0.0]
+    elif env.action_mode == "pick_place":  # one row per gripper: its pick and place point as commanded
+        k = env.action.grippers
+        picks, places = a[:2 * k].reshape(k, 2), a[2 * k:].reshape(k, 2)
+        row[:k, :4] = np.concatenate([picks, places], axis=1) * env.action.workspace
+        row[:k, 4] = 0.0
     else:
         row[0, :3] = env.gripper_state()[:3]
     return row
@@ -184,8 +190,9 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
     bar.close()
     camera, cloth = _describe(env_id, env_kwargs)
     generator = {"env": env_id, "env_kwargs": env_kwargs, "policy": str(policy),
-                 "action_encoding": "pick_lift: [pick_x, pick_y, height_cap, 0, 0]; picker: [x, y, z, nan, nan] "
-                                    "of the picker after the step; start state: nan"}
+                 "action_encoding": "pick_lift: [pick_x, pick_y, height_cap, 0, 0]; pick_place: [pick_x, pick_y, "
+                                    "place_x, place_y, 0] a gripper; picker: [x, y, z, nan, nan] of the picker "
+                                    "after the step; start state: nan"}
     manifest = storage.build_manifest(out, [storage.shard_name(k) for k in range(len(counts))], seed,
                                       SPLIT_FRACTIONS, grid_n=cloth.grid_n, cloth_side=cloth.side,
                                       cloth_radius=cloth.radius, camera=camera, generator=generator,

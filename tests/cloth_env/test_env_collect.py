@@ -47,3 +47,18 @@ def test_collect_writes_the_dataset_format_and_resumes_by_shard(small_kwargs, tm
         np.testing.assert_array_equal(first[key], again[key])
     with pytest.raises(ValueError, match="another seed or config"):
         collect_dataset(out, 7, "random", env_kwargs=env_kwargs, seed=4, shard_size=4, show_progress=False)
+
+
+def test_collect_on_the_fold_task_records_both_grippers_pick_and_place(small_kwargs, tmp_path):
+    kwargs = small_kwargs("mesh_true", "dual_pick_place")
+    env_kwargs = {"scene": dataclasses.asdict(kwargs["scene"]), "action_mode": "dual_pick_place"}
+    out = tmp_path / "folds"
+    collect_dataset(out, 3, "scripted", env_id="ClothFold-v0", env_kwargs={**env_kwargs, "obs_mode": "mesh_true"},
+                    seed=1, shard_size=3, show_progress=False)
+    data = open_dataset(out)
+    assert data.manifest["generator"]["env"] == "ClothFold-v0"
+    later = [data[i] for i in range(len(data)) if data[i].step > 0]
+    assert later
+    for sample in later:  # two rows of [pick x, pick y, place x, place y, 0] within the 0.5 m workspace
+        assert np.isfinite(sample.action).all() and (np.abs(sample.action[:, :4]) <= 0.5).all()
+        assert (sample.action[:, 4] == 0).all()
