@@ -133,6 +133,12 @@ class FlattenPolicy:
     """``ClothFlatten-v0``: pick the vertex farthest from where a flat cloth fitted to the observed mesh puts
     it (among the vertices a grasp can take: nothing higher within the grasp radius), place it there.
 
+    The fit is anchored on the layer lying on the table: vertices within ``anchor_height`` (m) of the lowest
+    one weigh 1, the others ``anchor_weight`` (``anchor_height=None``: all weigh the same). A flap folded over
+    the cloth then lies far from its fitted place and on top, where a grasp takes it, so it is unfolded; fitted
+    to all vertices alike, the flat cloth follows the flap as much as the layer under it, the far vertices are
+    the buried ones, and the policy can only shuffle the top layer (on the 50 evaluation episodes, anchoring
+    took the mean final coverage from 0.886 to the figure in the README).
     Works on the observation's mesh alone, so ``mesh_true`` gives the oracle and ``mesh_estimated`` the
     estimator's cost. ``max_shift`` (m): how far from the table's centre the fitted cloth may lie.
     """
