@@ -6,7 +6,7 @@ in colour, with the task's score under each image.
 
 Usage (the README's pictures)::
 
-    python examples/task_pictures.py --out docs/figures --flatten-episode 1 --fold-episode 2
+    python examples/task_pictures.py --out docs/figures --flatten-episode 25 --fold-episode 2
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ def episode_frames(env_id: str, episode: int, size: int = 320
                    render_width=size, render_height=size)
     policy = make_policy("scripted", env)
     obs, info = env.reset(seed=episode, options={"start_index": episode})
-    policy.reset(episode)
+    if hasattr(policy, "reset"):
+        policy.reset(episode)
     frames, scores, steps, done = [env.render()], [float(info["score"])], 0, False
     while not done:
         obs, _, terminated, truncated, info = env.step(policy(obs))
@@ -70,7 +71,7 @@ def picture(env_id: str, episode: int, path: Path) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="docs/figures")
-    parser.add_argument("--flatten-episode", type=int, default=1)
+    parser.add_argument("--flatten-episode", type=int, default=25)
     parser.add_argument("--fold-episode", type=int, default=2)
     args = parser.parse_args(argv)
     for env_id, episode in (("ClothFlatten-v0", args.flatten_episode), ("ClothFold-v0", args.fold_episode)):
