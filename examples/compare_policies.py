@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -91,16 +92,21 @@ def merge_rows(old: list[dict[str, Any]], new: list[dict[str, Any]]) -> list[dic
     return [by_key[k] for k in ROWS if k in by_key]
 
 
-def markdown(rows: list[dict[str, Any]]) -> str:
-    lines = ["| policy | observation | success rate | mean return | mean attempts | mean final lifted fraction |",
-             "|---|---|---|---|---|---|"]
+def _table(header: list[str], rows: list[dict[str, Any]], cells: Callable[[dict[str, Any]], list[str]]) -> str:
+    """A markdown table: a line a row, ``policy | observation | cells(row)`` (or the row's note)."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in rows:
-        if "success_rate" not in r:
-            lines.append(f"| {r['policy']} | {r['obs_mode']} | ({r['note']}) | | | |")
-        else:
-            lines.append(f"| {r['policy']} | {r['obs_mode']} | {100 * r['success_rate']:.0f} % "
-                         f"| {r['mean_return']:.2f} | {r['mean_attempts']:.2f} | {r['mean_final_lifted']:.3f} |")
+        values = cells(r) if "success_rate" in r else [f"({r['note']})"] + [""] * (len(header) - 3)
+        lines.append("| " + " | ".join([r["policy"], r["obs_mode"], *values]) + " |")
     return "\n".join(lines)
+
+
+def markdown(rows: list[dict[str, Any]]) -> str:
+    """The ``ClothLift-v0`` table of `compare`."""
+    return _table(["policy", "observation", "success rate", "mean return", "mean attempts",
+                   "mean final lifted fraction"], rows,
+                  lambda r: [f"{100 * r['success_rate']:.0f} %", f"{r['mean_return']:.2f}",
+                             f"{r['mean_attempts']:.2f}", f"{r['mean_final_lifted']:.3f}"])
 
 
 def compare_task(env_id: str, rows: tuple[str, ...] = TASK_ROWS, episodes: int = 50, seed: int = 0,
@@ -123,22 +129,17 @@ def compare_task(env_id: str, rows: tuple[str, ...] = TASK_ROWS, episodes: int =
             continue
         path = Path(out) / f"{prefix}_{key}.jsonl"
         summary = rollout(env_id, policy, obs_mode, episodes, seed, path, workers, progress=True)
-        table.append({**summary, "row": key, "policy": name, "source": policy, "file": path.name})
+        table.append({**summary, "row": key, "policy": name, "obs_mode": f"`{obs_mode}`", "source": policy,
+                      "file": path.name})
     return table
 
 
 def task_markdown(env_id: str, rows: list[dict[str, Any]]) -> str:
-    """The task table: one line per row of `compare_task`."""
-    score = TASKS[env_id][1]
-    lines = [f"| policy | observation | episodes | success rate | mean {score} (start) | mean actions |",
-             "|---|---|---|---|---|---|"]
-    for r in rows:
-        if "success_rate" not in r:
-            lines.append(f"| {r['policy']} | {r['obs_mode']} | ({r['note']}) | | | |")
-        else:
-            lines.append(f"| {r['policy']} | `{r['obs_mode']}` | {r['episodes']} | {100 * r['success_rate']:.0f} % "
-                         f"| {r['mean_final_score']:.3f} ({r['mean_start_score']:.3f}) | {r['mean_steps']:.2f} |")
-    return "\n".join(lines)
+    """The task table of `compare_task`."""
+    return _table(["policy", "observation", "episodes", "success rate", f"mean {TASKS[env_id][1]} (start)",
+                   "mean actions"], rows,
+                  lambda r: [str(r["episodes"]), f"{100 * r['success_rate']:.0f} %",
+                             f"{r['mean_final_score']:.3f} ({r['mean_start_score']:.3f})", f"{r['mean_steps']:.2f}"])
 
 
 def main(argv: list[str] | None = None) -> int:
