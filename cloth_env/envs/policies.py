@@ -137,8 +137,8 @@ class FlattenPolicy:
     one weigh 1, the others ``anchor_weight`` (``anchor_height=None``: all weigh the same). A flap folded over
     the cloth then lies far from its fitted place and on top, where a grasp takes it, so it is unfolded; fitted
     to all vertices alike, the flat cloth follows the flap as much as the layer under it, the far vertices are
-    the buried ones, and the policy can only shuffle the top layer (on the 50 evaluation episodes, anchoring
-    took the mean final coverage from 0.886 to the figure in the README).
+    the buried ones, and the policy can only shuffle the top layer (on the 50 evaluation episodes: mean final
+    coverage 0.907 anchored, 0.886 not; `docs/experiments.md`).
     Works on the observation's mesh alone, so ``mesh_true`` gives the oracle and ``mesh_estimated`` the
     estimator's cost. ``max_shift`` (m): how far from the table's centre the fitted cloth may lie.
     """
@@ -155,6 +155,7 @@ class FlattenPolicy:
         self.anchor_height, self.anchor_weight = anchor_height, anchor_weight
 
     def weights(self, mesh: np.ndarray) -> np.ndarray | None:
+        """``(V,)`` weights of the fit for ``mesh (V, 3)``: 1 on the table layer, ``anchor_weight`` above it."""
         if self.anchor_height is None:
             return None
         z = mesh[:, 2]
