@@ -138,10 +138,10 @@ def read_monitor(monitor_dir: Path) -> list[dict[str, float]]:
     return sorted(episodes, key=lambda e: e["t"])
 
 
-def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50, title: str = "SAC on ClothLift-v0"
+def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50, title: str | None = None
                         ) -> dict[str, list[float]]:
-    """Episode return and success (rolling mean over ``window`` episodes) against timesteps, as a PNG (none
-    before the first finished episode)."""
+    """Episode return and success (rolling mean over ``window`` episodes, at most a quarter of the run's)
+    against timesteps, as a PNG (none before the first finished episode)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -154,14 +154,14 @@ def plot_learning_curve(monitor_dir: Path, path: Path, window: int = 50, title: 
     success = np.array([e["is_success"] for e in episodes], dtype=float)
     if len(returns) == 0:  # no episode finished yet: nothing to plot
         return {"timesteps": [], "returns": [], "successes": []}
-    k = max(1, min(window, len(returns)))
+    k = max(1, min(window, len(returns) // 4))  # a short run: a window of a quarter of its episodes
     smooth = lambda x: np.convolve(x, np.ones(k) / k, mode="valid")  # noqa: E731
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     ax[0].plot(steps[k - 1:], smooth(returns))
     ax[0].set(xlabel="environment steps", ylabel=f"episode return ({k}-episode mean)")
     ax[1].plot(steps[k - 1:], smooth(success))
     ax[1].set(xlabel="environment steps", ylabel=f"success rate ({k}-episode mean)", ylim=(-0.02, 1.02))
-    fig.suptitle(f"{title} ({path.parent.name})")
+    fig.suptitle(title or f"SAC on ClothLift-v0 ({path.parent.name})")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -256,7 +256,8 @@ def train(config: TrainConfig) -> dict[str, Any]:
     model.save(out / "model.zip")
     if normalize is not None:
         normalize.save(str(out / NORMALIZE_FILE))
-    curve = plot_learning_curve(out / "monitor", out / "learning_curve.png", title=f"SAC on {config.env_id}")
+    curve = plot_learning_curve(out / "monitor", out / "learning_curve.png",
+                                title=f"SAC on {config.env_id} ({out.name})")
     started = time.time()
     if config.env_id == "ClothLift-v0":
         env = gym.make(config.env_id, **{**env_kwargs, "start_pool_seed": config.eval_pool_seed})
