@@ -131,7 +131,8 @@ benchmarks of this machine (each result also records the machine it ran on):
              (samples/s) at the default and thesis sizes, on the CPU and on
              CUDA when available
   env        ClothLift-v0: steps/s in every action x observation mode, with
-             the shares of physics, depth rendering and estimation"""
+             the shares of physics, depth rendering and estimation; and
+             ClothFlatten-v0 / ClothFold-v0 in their default action mode"""
 
 
 def build_parser() -> argparse.ArgumentParser:
