@@ -129,15 +129,14 @@ def compare_task(env_id: str, rows: tuple[str, ...] = TASK_ROWS, episodes: int =
             continue
         path = Path(out) / f"{prefix}_{key}.jsonl"
         summary = rollout(env_id, policy, obs_mode, episodes, seed, path, workers, progress=True)
-        table.append({**summary, "row": key, "policy": name, "obs_mode": f"`{obs_mode}`", "source": policy,
-                      "file": path.name})
+        table.append({**summary, "row": key, "policy": name, "source": policy, "file": path.name})
     return table
 
 
 def task_markdown(env_id: str, rows: list[dict[str, Any]]) -> str:
     """The task table of `compare_task`."""
     return _table(["policy", "observation", "episodes", "success rate", f"mean {TASKS[env_id][1]} (start)",
-                   "mean actions"], rows,
+                   "mean actions"], [{**r, "obs_mode": f"`{r['obs_mode']}`"} for r in rows],
                   lambda r: [str(r["episodes"]), f"{100 * r['success_rate']:.0f} %",
                              f"{r['mean_final_score']:.3f} ({r['mean_start_score']:.3f})", f"{r['mean_steps']:.2f}"])
 

@@ -30,9 +30,9 @@ Usage (the runs in docs/results.md: 2,500 steps each, one core each, 60 to 100 m
         --out runs/sac_mesh_true --env-kwargs '{"start_pool_size": 100, "success_bonus": 1.0}'
 
 On ``ClothFlatten-v0`` (``--env-id``), a ``pick_place`` step costs 2 to 10 s and an episode is up to 10 of
-them, so a 2-hour run sees about 700 steps; it trains on the committed crumpled states (seed 2027, disjoint
-from the evaluation set's 5151), stops at its time budget, and is evaluated like ``clothlift rollout`` on the
-task's shipped evaluation set (``OUT/eval.jsonl``, resumable)::
+them (the run in docs/results.md: 542 steps in 115 minutes on one core beside other jobs); it trains on the
+committed crumpled states (seed 2027, disjoint from the evaluation set's 5151), stops at its time budget, and
+is evaluated like ``clothlift rollout`` on the task's shipped evaluation set (``OUT/eval.jsonl``, resumable)::
 
     python examples/train_sb3.py --env-id ClothFlatten-v0 --obs-mode mesh_estimated --timesteps 5000 \
         --n-envs 1 --gradient-steps 2 --learning-starts 100 --gamma 0.95 --checkpoint-every 50 \
