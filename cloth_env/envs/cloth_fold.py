@@ -92,7 +92,9 @@ class ClothFoldEnv(ClothEnv, EzPickle):
     follows from the mesh: the one of `FOLD_LINES` with that direction.
 
     ## Rewards
-    ``reward = reward_fold``, the step's change of score. ``info`` holds ``score``, ``fold_distance`` and
+    ``reward = reward_fold``, the step's change of ``1 - distance / distance at reset`` before clipping (so an
+    episode's return is the unclipped final score, and a step that disturbs the cloth costs reward even where
+    the score stays at 0). ``info`` holds ``score``, ``fold_distance`` and
     ``fold_gap`` (m, as in `fold_distance`), ``fold_line``, ``is_success`` (``fold_gap`` < ``success_gap``,
     2 cm; two cloth radii, 8 mm, is the floor of two layers), ``sim_unstable``, ``attempt``,
     ``grasped_vertex``, ``action_clipped``.
@@ -142,6 +144,8 @@ class ClothFoldEnv(ClothEnv, EzPickle):
         self.success_gap, self.fold_lines = float(success_gap), fold_lines
         self.fold_line, self.fold_start = fold_lines[0], None
         self._direction, self._start_distance = np.zeros(2), 1.0
+        self._progress = self._last_progress = 0.0
+        """``1 - distance / distance at reset`` now and at the last reward, unclipped."""
         self._pending_line: str | None = None
         super().__init__(action, None if action_mode == "picker" else int(max_actions), goal_dim=2,
                          obs_mode=obs_mode, render_mode=render_mode, checkpoint=checkpoint, scene=scene,
@@ -169,6 +173,7 @@ class ClothFoldEnv(ClothEnv, EzPickle):
         self._direction = line_direction(self.fold_start, n, self.fold_line)
         self._start_distance = 1.0
         self._start_distance = max(self._distance()[0], 1e-6)
+        self._progress = self._last_progress = 0.0
 
     def _distance(self) -> tuple[float, float]:
         return fold_distance(self.sim.vertices(), self.fold_start, self.scene.cloth.grid_n, self.fold_line)
@@ -180,13 +185,16 @@ class ClothFoldEnv(ClothEnv, EzPickle):
         """``1 - fold distance / fold distance at reset``, clipped to [0, 1]."""
         distance, gap = self._distance()
         self._gap, self._fold_distance = gap, distance
-        return float(np.clip(1.0 - distance / self._start_distance, 0.0, 1.0))
+        self._progress = 1.0 - distance / self._start_distance
+        return float(np.clip(self._progress, 0.0, 1.0))
 
     def is_success(self, score: float) -> bool:
         return self._gap < self.success_gap
 
     def rewards(self, score: float, success: bool) -> dict[str, float]:
-        return {"reward_fold": float(score - self._last_score)}
+        reward = self._progress - self._last_progress
+        self._last_progress = self._progress
+        return {"reward_fold": float(reward)}
 
     def task_info(self, score: float) -> dict[str, Any]:
         return {"fold_distance": self._fold_distance, "fold_gap": self._gap, "fold_line": self.fold_line}

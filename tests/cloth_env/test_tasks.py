@@ -139,6 +139,23 @@ def test_fold_observation_carries_the_line_direction(task_kwargs):
     env.close()
 
 
+def test_fold_reward_is_the_unclipped_progress_so_dragging_the_cloth_costs(task_kwargs):
+    env = gym.make("ClothFold-v0", **task_kwargs("ClothFold-v0")).unwrapped
+    env.reset(seed=2, options={"fold_line": "mid_row"})
+    start = env.sim.vertices()
+    centre = start[:, :2].mean(axis=0) / env.action.workspace
+    total = 0.0
+    for _ in range(2):  # both grippers at the centre, carried 0.2 m away: the whole cloth moves, nothing folds
+        drag = np.concatenate([centre, centre, centre + 0.4, centre + 0.4]).astype(np.float32)
+        _, reward, _, _, info = env.step(drag)
+        total += reward
+    distance, _ = fold_distance(env.sim.vertices(), start, 9, "mid_row")
+    start_distance, _ = fold_distance(start, start, 9, "mid_row")
+    assert info["score"] == 0.0 and total < -0.1
+    assert total == pytest.approx(1 - distance / start_distance)
+    env.close()
+
+
 def test_scripted_flatten_spreads_the_default_cloth():
     from cloth_env.envs.policies import make_policy
 
@@ -162,7 +179,7 @@ def test_scripted_fold_on_the_default_cloth_folds_it():
     obs, info = env.reset(seed=0, options={"start_index": 0, "fold_line": "mid_row"})
     policy.reset(0)
     obs, reward, terminated, truncated, info = env.step(policy(obs))
-    assert info["fold_gap"] < 0.03 and info["score"] > 0.8 and reward == info["score"]
+    assert info["fold_gap"] < 0.03 and info["score"] > 0.8 and reward == pytest.approx(info["score"])
     env.close()
 
 
