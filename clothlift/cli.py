@@ -212,9 +212,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_demo)
 
     from cloth_env.data.collect import add_collect_subcommand
-    from estimator.cli import add_subcommands
-
     from cloth_env.envs.rollout import add_rollout_subcommand
+    from estimator.cli import add_subcommands
 
     add_subcommands(sub)
     add_collect_subcommand(sub)

@@ -308,7 +308,8 @@ def test_train_help_defaults_are_train_configs():
                           ("--cutout-count", "cutout_count"), ("--cutout-size", "cutout_size"),
                           ("--rotate-prob", "rotate_prob"), ("--depth-noise-std", "depth_noise_std"),
                           ("--resample-loss-weight", "resample_loss_weight"), ("--device", "device"),
-                          ("--edge-loss-weight", "edge_loss_weight"), ("--keypoint-loss-weight", "keypoint_loss_weight"),
+                          ("--edge-loss-weight", "edge_loss_weight"),
+                          ("--keypoint-loss-weight", "keypoint_loss_weight"),
                           ("--occluder-prob", "occluder_prob"), ("--missing-prob", "missing_prob")]:
         value = getattr(config, field)
         shown = " ".join(map(str, value)) if isinstance(value, tuple) else str(value)

@@ -140,8 +140,8 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
                                                   camera, est.model.template, refine)
                                   for i in range(0, len(depth), batch_size)])
         seconds = (time.perf_counter() - started) / len(depth)
-        result["refined"] = {**summary(refined, vertices, surface, side), "visibility": visibility_errors(refined, vertices, depth,
-                                                                                           manifest),
+        result["refined"] = {**summary(refined, vertices, surface, side),
+                             "visibility": visibility_errors(refined, vertices, depth, manifest),
                              "seconds_per_sample": seconds}
     for shape in shapes:
         result["occlusion"][shape] = {}
@@ -178,7 +178,7 @@ def format_table(result: dict[str, Any]) -> str:
     if result.get("refined"):
         r = result["refined"]
         p2s = f", p2s {r['p2s_cm']:.2f} cm" if "p2s_cm" in r else ""
-        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, mve_sym {r['mve_sym_cm']:.2f} cm"
-                     f"{p2s} ({1000 * r['seconds_per_sample']:.0f} ms a sample)")
+        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, "
+                     f"mve_sym {r['mve_sym_cm']:.2f} cm{p2s} ({1000 * r['seconds_per_sample']:.0f} ms a sample)")
     return "\n".join(lines)
 

@@ -166,7 +166,8 @@ def p2s_cm(pred: ArrayLike, true: ArrayLike) -> float:
 
 
 def edge_strain_per_sample(pred: torch.Tensor, template: TemplateGraph) -> torch.Tensor:
-    """``(B,)`` differentiable: mean over ``template``'s edges of ``|length / rest - 1|`` of ``pred`` ``(B, V, 3)`` m."""
+    """``(B,)`` differentiable: mean over ``template``'s edges of ``|length / rest - 1|`` of ``pred``
+    ``(B, V, 3)`` m."""
     senders, receivers = (torch.as_tensor(e, device=pred.device) for e in template.edges)
     rest = torch.as_tensor(template.rest_lengths, dtype=pred.dtype, device=pred.device)
     return ((pred[:, senders] - pred[:, receivers]).norm(dim=-1) / rest - 1).abs().mean(dim=1)

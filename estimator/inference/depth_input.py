@@ -51,8 +51,9 @@ def check_depth(depth: torch.Tensor, depth_mean: float, znear: float | None = No
     if znear is not None and zfar is not None:
         lo, hi = float(valid.min()), float(valid.max())
         if lo < znear * 0.99 or hi > zfar * 1.01:
-            raise ValueError(f"depth values span {lo:.3g} to {hi:.3g}, outside the camera's range: expected {expected}; "
-                             "convert millimetres to metres, or use a checkpoint trained on your camera")
+            raise ValueError(f"depth values span {lo:.3g} to {hi:.3g}, outside the camera's range: "
+                             f"expected {expected}; convert millimetres to metres, or use a checkpoint trained on "
+                             "your camera")
     for b in range(len(depth)):
         median = float(depth[b][~missing[b]].median())
         if not depth_mean / MAX_SCALE <= median <= depth_mean * MAX_SCALE:

@@ -184,8 +184,8 @@ class ClothStateEstimator:
         return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
 
     def predict_refined(self, depth: np.ndarray, config: RefineConfig | None = None) -> np.ndarray:
-        """`predict`, then fit each mesh to its depth image (`estimator.inference.refine.refine_to_depth`, with the camera
-        the checkpoint was trained on): ``(H, W)`` or ``(B, H, W)`` float32 metres -> ``(B, V, 3)`` float32
+        """`predict`, then fit each mesh to its depth image (`estimator.inference.refine.refine_to_depth`, with the
+        camera the checkpoint was trained on): ``(H, W)`` or ``(B, H, W)`` float32 metres -> ``(B, V, 3)`` float32
         metres. It halves the surface distance of the shipped GAT's meshes and moves its vertex error by a few per
         cent (``docs/results.md``), at about 1.5 s a sample on one CPU core."""
         camera = self.camera

@@ -170,8 +170,8 @@ def load_checkpoint(path: str | os.PathLike, *, grid_n: int | None = None,
              if k in state and state[k].shape != v.shape]
     if missing or unexpected or wrong:
         raise CheckpointError(f"{weights} does not fit the architecture in {meta}: missing {missing[:5]}, "
-                              f"unexpected {unexpected[:5]}, wrong shapes {wrong[:5]}; the checkpoint was written by another "
-                              "clothlift version or its two files come from different runs: retrain it")
+                              f"unexpected {unexpected[:5]}, wrong shapes {wrong[:5]}; the checkpoint was written by "
+                              "another clothlift version or its two files come from different runs: retrain it")
     with torch.no_grad():
         model.load_state_dict(state, strict=True)
     model.eval()

@@ -3,9 +3,9 @@
 The camera sees a 1.16 m square of table of which a crumpled cloth covers a fraction; the network should
 see the cloth. `ClothWindow` back-projects every pixel to the world, keeps the points between ``z_min``
 and ``z_max`` above the table (the cloth: not the table, nor an arm or gripper nearer the camera),
-centres a ``side`` x ``side`` metre window on their mean ``(x, y)`` (`ClothWindow.centre`) and rasterises the highest point of
-each of its ``size`` x ``size`` cells (heights in metres over ``height_scale``; 0 is the table). A cell
-no point fell in takes the mean of its filled neighbours when at least ``FILL_NEIGHBOURS`` of its 3x3
+centres a ``side`` x ``side`` metre window on their mean ``(x, y)`` (`ClothWindow.centre`) and rasterises
+the highest point of each of its ``size`` x ``size`` cells (heights in metres over ``height_scale``; 0 is
+the table). A cell no point fell in takes the mean of its filled neighbours when at least ``FILL_NEIGHBOURS`` of its 3x3
 neighbourhood are filled (pixels spread apart where the surface is steep), for ``fill_iterations``
 rounds; what is left is table.
 

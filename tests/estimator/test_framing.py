@@ -38,7 +38,8 @@ def test_the_window_is_centred_on_the_cloth_and_holds_its_heights():
     assert filled.float().sum().item() * (SIDE / CELLS) ** 2 == pytest.approx(0.3 ** 2, rel=0.15)
     assert grid[0, 0][filled].mean().item() == pytest.approx(0.05 / window.height_scale, rel=0.02)
     rows, cols = torch.nonzero(filled, as_tuple=True)  # the square sits in the middle of the window
-    assert abs(rows.float().mean().item() - (CELLS - 1) / 2) < 1.5 and abs(cols.float().mean().item() - (CELLS - 1) / 2) < 1.5
+    middle = (CELLS - 1) / 2
+    assert abs(rows.float().mean().item() - middle) < 1.5 and abs(cols.float().mean().item() - middle) < 1.5
 
 
 def test_an_arm_above_the_band_and_missing_pixels_do_not_move_the_window():
