@@ -39,6 +39,15 @@ is evaluated like ``clothlift rollout`` on the task's shipped evaluation set (``
         --time-limit-minutes 115 --eval-episodes 50 --eval-seed 0 --eval-workers 2 \
         --out runs/sac_flatten_mesh_estimated --env-kwargs '{"start_states": "datasets/crumpled"}'
 
+On ``ClothFold-v0`` a two-gripper step costs about 7 s with its gradient updates and an episode is up to 4 of
+them (the run in docs/results.md: 859 steps in 100 minutes); it trains on flat states drawn at every reset, the task's
+default::
+
+    python examples/train_sb3.py --env-id ClothFold-v0 --obs-mode mesh_estimated --timesteps 5000 \
+        --n-envs 1 --gradient-steps 2 --learning-starts 100 --gamma 0.95 --checkpoint-every 50 \
+        --time-limit-minutes 100 --eval-episodes 50 --eval-seed 0 --eval-workers 2 \
+        --out runs/sac_fold_mesh_estimated
+
 Writes ``OUT/checkpoint/`` as it trains (``--resume`` continues an interrupted run from it),
 ``OUT/model.zip``, ``OUT/vecnormalize.pkl`` (observation statistics), ``OUT/monitor/*.monitor.csv``,
 ``OUT/learning_curve.png`` and ``OUT/results.json`` (the success rate over ``eval_episodes`` seeded
