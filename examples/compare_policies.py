@@ -113,7 +113,8 @@ def compare_task(env_id: str, rows: tuple[str, ...] = TASK_ROWS, episodes: int =
                  out: str | Path = "runs/compare", sb3_estimated: str | None = None, workers: int = 1
                  ) -> list[dict[str, Any]]:
     """One row per policy of ``rows`` on ``env_id`` (a key of `TASKS`), each a `clothlift rollout` summary
-    (resumed from ``OUT/{task}_{row}.jsonl``) with ``row``, ``policy``, ``obs_mode`` and ``file``."""
+    (resumed from ``OUT/{task}_{row}.jsonl``, without its ``seconds``) with ``row``, ``policy``, ``obs_mode`` and
+    ``file``."""
     from cloth_env.envs.rollout import rollout
 
     prefix = TASKS[env_id][0]
@@ -129,15 +130,17 @@ def compare_task(env_id: str, rows: tuple[str, ...] = TASK_ROWS, episodes: int =
             continue
         path = Path(out) / f"{prefix}_{key}.jsonl"
         summary = rollout(env_id, policy, obs_mode, episodes, seed, path, workers, progress=True)
+        summary.pop("seconds")  # this call's wall time, about 0 for a row read back; mean_episode_seconds stays
         table.append({**summary, "row": key, "policy": name, "source": policy, "file": path.name})
     return table
 
 
 def task_markdown(env_id: str, rows: list[dict[str, Any]]) -> str:
     """The task table of `compare_task`."""
-    return _table(["policy", "observation", "episodes", "success rate", f"mean {TASKS[env_id][1]} (start)",
-                   "mean actions"], [{**r, "obs_mode": f"`{r['obs_mode']}`"} for r in rows],
-                  lambda r: [str(r["episodes"]), f"{100 * r['success_rate']:.0f} %",
+    return _table(["policy", "observation", "episodes", "success rate", "mean return",
+                   f"mean {TASKS[env_id][1]} (start)", "mean actions"],
+                  [{**r, "obs_mode": f"`{r['obs_mode']}`"} for r in rows],
+                  lambda r: [str(r["episodes"]), f"{100 * r['success_rate']:.0f} %", f"{r['mean_return']:.2f}",
                              f"{r['mean_final_score']:.3f} ({r['mean_start_score']:.3f})", f"{r['mean_steps']:.2f}"])
 
 
