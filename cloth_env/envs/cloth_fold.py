@@ -144,8 +144,8 @@ class ClothFoldEnv(ClothEnv, EzPickle):
         self.success_gap, self.fold_lines = float(success_gap), fold_lines
         self.fold_line, self.fold_start = fold_lines[0], None
         self._direction, self._start_distance = np.zeros(2), 1.0
-        self._progress = self._last_progress = 0.0
-        """``1 - distance / distance at reset`` now and at the last reward, unclipped."""
+        self._last_progress = 0.0
+        """`_progress` at the last reward."""
         self._pending_line: str | None = None
         super().__init__(action, None if action_mode == "picker" else int(max_actions), goal_dim=2,
                          obs_mode=obs_mode, render_mode=render_mode, checkpoint=checkpoint, scene=scene,
@@ -171,9 +171,8 @@ class ClothFoldEnv(ClothEnv, EzPickle):
         self.fold_line = line
         self.fold_start = self.sim.vertices()
         self._direction = line_direction(self.fold_start, n, self.fold_line)
-        self._start_distance = 1.0
         self._start_distance = max(self._distance()[0], 1e-6)
-        self._progress = self._last_progress = 0.0
+        self._last_progress = 0.0
 
     def _distance(self) -> tuple[float, float]:
         return fold_distance(self.sim.vertices(), self.fold_start, self.scene.cloth.grid_n, self.fold_line)
@@ -185,15 +184,18 @@ class ClothFoldEnv(ClothEnv, EzPickle):
         """``1 - fold distance / fold distance at reset``, clipped to [0, 1]."""
         distance, gap = self._distance()
         self._gap, self._fold_distance = gap, distance
-        self._progress = 1.0 - distance / self._start_distance
-        return float(np.clip(self._progress, 0.0, 1.0))
+        return float(np.clip(self._progress(), 0.0, 1.0))
+
+    def _progress(self) -> float:
+        """``1 - fold distance / fold distance at reset`` of the last scored state, unclipped."""
+        return 1.0 - self._fold_distance / self._start_distance
 
     def is_success(self, score: float) -> bool:
         return self._gap < self.success_gap
 
     def rewards(self, score: float, success: bool) -> dict[str, float]:
-        reward = self._progress - self._last_progress
-        self._last_progress = self._progress
+        progress = self._progress()
+        reward, self._last_progress = progress - self._last_progress, progress
         return {"reward_fold": float(reward)}
 
     def task_info(self, score: float) -> dict[str, Any]:

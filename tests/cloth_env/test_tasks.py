@@ -144,9 +144,9 @@ def test_fold_reward_is_the_unclipped_progress_so_dragging_the_cloth_costs(task_
     env.reset(seed=2, options={"fold_line": "mid_row"})
     start = env.sim.vertices()
     centre = start[:, :2].mean(axis=0) / env.action.workspace
+    drag = np.concatenate([centre, centre, centre + 0.4, centre + 0.4]).astype(np.float32)
     total = 0.0
     for _ in range(2):  # both grippers at the start centre, carried 0.2 m away: the cloth moves, nothing folds
-        drag = np.concatenate([centre, centre, centre + 0.4, centre + 0.4]).astype(np.float32)
         _, reward, _, _, info = env.step(drag)
         total += reward
     distance, _ = fold_distance(env.sim.vertices(), start, 9, "mid_row")
