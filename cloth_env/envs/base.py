@@ -29,7 +29,7 @@ from collections import defaultdict
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import replace
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -46,13 +46,26 @@ from cloth_env.envs.observations import (
 )
 from cloth_env.envs.start_states import EVAL_SETS, StartStateSource
 from cloth_env.sim.camera import DepthCamera, camera_model
-from cloth_env.sim.config import SceneConfig, scene_from_dict
-from cloth_env.sim.material import Material, check_side, material_of, size_scale
+from cloth_env.sim.config import ClothConfig, SceneConfig, scene_from_dict
+from cloth_env.sim.material import (
+    SIDE_RANGE,
+    Material,
+    MaterialRanges,
+    check_side,
+    material_of,
+    material_ranges,
+    parse_side_range,
+    size_scale,
+)
 from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
 from cloth_env.tasks import TaskSpec, spec_of_class
 from clothlift.core.sensor import DepthModel
 from clothlift.core.sensor import depth_model as make_depth_model
 
+MaterialOption = str | dict[str, Any] | Material | MaterialRanges | None
+SideOption = float | str | tuple[float, float] | None
+SIMS_KEPT = 4
+"""Simulators of drawn cloths an environment keeps for later episodes."""
 RENDER_MODES = ("rgb_array", "depth_array")
 RESET_OPTIONS = ("start_index", "start_state", "yaw")
 
@@ -91,24 +104,32 @@ class ClothEnv(gym.Env):
     |                     |                 |                   | Gaussian case, kept for its old name               |
     | ``material``        | str, dict, None | None              | the cloth's material: a name of                    |
     |                     |                 |                   | `cloth_env.sim.material.MATERIALS` ("soft",        |
-    |                     |                 |                   | "stiff"), `Material` fields; None: the scene's     |
-    | ``cloth_side``      | float or None   | None              | the cloth's side (m), 0.25 to 0.6; None: the       |
+    |                     |                 |                   | "stiff"), `Material` fields; "random" (or a        |
+    |                     |                 |                   | `MaterialRanges`): one per start state; None: the  |
+    |                     |                 |                   | scene's                                            |
+    | ``cloth_side``      | float, str,     | None              | the cloth's side (m), 0.25 to 0.6; "random" (or    |
+    |                     | tuple or None   |                   | ``(min, max)``): one per start state; None: the    |
     |                     |                 |                   | scene's (0.5). The task's lengths scale with it    |
 
     A task's lengths (its height cap, pick workspace, success gap, ...) are given for the 0.5 m cloth and
     follow ``cloth_side`` (`cloth_env.sim.material.size_scale`); `scene_of` gives a task the scene it will run.
+    With a "random" material or side each start state has a cloth of its own, drawn from its seed: state ``i``
+    of a "cache" pool always has the same cloth (`StartStateSource.cloth_of`), and a "generate" or "flat"
+    draw takes its cloth from the episode's seed; `reset` rebuilds the simulator (``self.sim``) and the task's
+    `build_action` for it, and ``info["cloth_side"]`` and ``info["bending"]`` name it. A start state given as a
+    path keeps the scene's cloth.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}
 
-    def __init__(self, action: ActionMode, max_actions: int | None = None, goal_dim: int = 0,
+    def __init__(self, action: ActionMode | None = None, max_actions: int | None = None, goal_dim: int = 0,
                  obs_mode: str | None = None, render_mode: str | None = None,
                  checkpoint: str | os.PathLike | None = None, scene: SceneConfig | dict | None = None,
                  start_states: str | os.PathLike = "cache", start_pool_size: int = 200, start_pool_seed: int = 0,
                  start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
                  render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1,
-                 depth_noise_std: float = 0.0, material: str | dict[str, Any] | Material | None = None,
-                 cloth_side: float | None = None, depth_model: str | float | dict[str, Any] | DepthModel | None = None):
+                 depth_noise_std: float = 0.0, material: MaterialOption = None, cloth_side: SideOption = None,
+                 depth_model: str | float | dict[str, Any] | DepthModel | None = None):
         self.task = type(self).task_spec()
         """The registered task of this class (`cloth_env.tasks.TaskSpec`), or None for an unregistered one."""
         obs_mode = obs_mode or (self.task.obs_mode if self.task else DEFAULT_OBS_MODE)
@@ -125,9 +146,11 @@ class ClothEnv(gym.Env):
         """The sensor model of the observation depth (`clothlift.core.sensor`), or None for ideal depth."""
         if isinstance(start_generator, dict):
             start_generator = generator_from_dict({k: v for k, v in start_generator.items() if k != "scene"})
-        self.scene = scene_of(scene, material, cloth_side)
+        materials, sides = cloth_draws(material, cloth_side)
+        self.scene = scene_of(scene, None if materials else cast("str | dict[str, Any] | Material | None", material),
+                              None if sides else cast("float | None", cloth_side))
         self.size_scale = size_scale(self.scene.cloth.side)
-        """The cloth's side over 0.5 m: the factor the task's lengths follow."""
+        """The current cloth's side over 0.5 m: the factor the task's lengths follow."""
         cloth, cam = self.scene.cloth, self.scene.camera
         self.sim = ClothSim(self.scene)
         self.layout = ObservationLayout(obs_mode, cloth.num_vertices, (cam.height, cam.width), goal_dim)
@@ -135,15 +158,19 @@ class ClothEnv(gym.Env):
         """The `cloth_env.envs.observations.ObservationMode` that makes the observation's main part."""
         low, high = self.layout.bounds()
         self.observation_space: gym.spaces.Box = gym.spaces.Box(low, high, dtype=np.float32)
-        self.action = action
+        self.action = action if action is not None else self.build_action(self.size_scale)
+        action = self.action
         self.action_mode = action.name
         self.action_space = action.space
         self.max_actions = max_actions
         self.metadata = {**self.metadata, "render_fps": action.render_fps(cloth.timestep)}
-        self.estimator = (EstimatorAdapter(checkpoint, cloth.grid_n, (cam.height, cam.width), cloth.side,
-                                           torch_threads, camera_model(cam))
-                          if self.observation.estimator else None)
-        generator = replace(start_generator or GeneratorConfig(), scene=self.scene)
+        self.estimator = None
+        if self.observation.estimator:
+            for side in sides or (cloth.side,):  # a checkpoint must know every side the episodes may draw
+                self.estimator = EstimatorAdapter(checkpoint, cloth.grid_n, (cam.height, cam.width), side,
+                                                  torch_threads, camera_model(cam))
+        generator = replace(start_generator or GeneratorConfig(), scene=self.scene, materials=materials,
+                            cloth_sides=sides)
         if isinstance(start_states, str) and start_states == "eval":
             start_states = EVAL_SETS[self.task.eval_set if self.task else "crumpled"]
         self.start_states = StartStateSource(start_states, generator, start_pool_size, start_pool_seed,
@@ -151,6 +178,7 @@ class ClothEnv(gym.Env):
         self.start_yaw = bool(start_yaw)
         self.start_index = -1
         """Pool index of the current episode's start state (-1: not from a pool)."""
+        self._sims = {cloth: self.sim}
         self._render_size = (int(render_height), int(render_width))
         self._camera: DepthCamera | None = None
         self._render_camera: DepthCamera | None = None
@@ -202,6 +230,12 @@ class ClothEnv(gym.Env):
     def reset_task(self) -> None:
         """Called by `reset` after the cloth is placed, before the first observation."""
 
+    def build_action(self, scale: float) -> ActionMode:
+        """The task's `ActionMode` for a cloth of ``scale`` times the 0.5 m cloth's side, its lengths scaled
+        (`cloth_env.sim.material.size_scale`); the task's own lengths follow too. Called at construction when
+        the task passes no action, and by `reset` when the episode's cloth has another side."""
+        raise NotImplementedError(f"{type(self).__name__} passes no ActionMode and defines no build_action")
+
     def goal(self) -> np.ndarray:
         """``(goal_dim,)`` float32 in [-1, 1]: the episode's goal in the observation (none by default)."""
         return np.zeros(0, dtype=np.float32)
@@ -230,9 +264,10 @@ class ClothEnv(gym.Env):
                 vertices, self.start_index = np.asarray(options["start_state"], dtype=np.float32), -1
             elif options.get("start_index") is not None:
                 self.start_index = int(options["start_index"])
+                self.use_cloth(self.start_states.cloth_of(self.start_index))
                 vertices = self.start_states.state(self.sim, self.start_index)
             else:
-                vertices, self.start_index = self.start_states.draw(self.sim, self.np_random)
+                vertices, self.start_index = self.start_states.draw(self.use_cloth, self.np_random)
             yaw = self.np_random.uniform(0.0, 2 * np.pi) if self.start_yaw else 0.0
             if options.get("yaw") is not None:
                 yaw = float(options["yaw"])
@@ -242,7 +277,26 @@ class ClothEnv(gym.Env):
         self.reset_task()
         obs = self.observe()
         self._last_obs, self._last_score = obs, self.score()
-        return obs, {"start_index": self.start_index, "score": self._last_score, **self.task_info(self._last_score)}
+        info = {"start_index": self.start_index, "score": self._last_score, **self.task_info(self._last_score)}
+        if self.start_states.draws_cloth:
+            info.update(cloth_side=self.sim.cloth.side, bending=self.sim.cloth.bending)
+        return obs, info
+
+    def use_cloth(self, cloth: ClothConfig) -> ClothSim:
+        """Make ``cloth`` the episode's cloth (a no-op when it already is): its simulator (kept for the next
+        episode that draws it), the cameras on its model and the task's lengths (`build_action`)."""
+        if cloth != self.sim.cloth:
+            self.close()  # the cameras render the old model
+            if cloth not in self._sims:
+                if len(self._sims) >= SIMS_KEPT:
+                    self._sims.pop(next(iter(self._sims)))
+                self._sims[cloth] = ClothSim(replace(self.scene, cloth=cloth))
+            self.sim, self.scene = self._sims[cloth], replace(self.scene, cloth=cloth)
+            scale = size_scale(cloth.side)
+            if scale != self.size_scale:
+                self.size_scale = scale
+                self.action = self.build_action(scale)
+        return self.sim
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Run one action (see the task's Action Space); ``(obs, reward, terminated, truncated, info)``.
@@ -343,8 +397,26 @@ class ClothEnv(gym.Env):
             self.timings[key] += time.perf_counter() - start
 
 
+def cloth_draws(material: MaterialOption, cloth_side: SideOption
+                ) -> tuple[MaterialRanges | None, tuple[float, float] | None]:
+    """The ranges the episodes draw their cloth from: the material's (for ``"random"`` or a `MaterialRanges`)
+    and the side's (for ``"random"``, the whole `SIDE_RANGE`, or ``(min, max)`` m); None for a fixed one."""
+    materials = material_ranges(material) if material == "random" or isinstance(material, MaterialRanges) else None
+    sides = None
+    if isinstance(cloth_side, str):
+        if cloth_side != "random":
+            raise ValueError(f"cloth_side must be a side in metres, (min, max) or 'random', got {cloth_side!r}")
+        sides = SIDE_RANGE
+    elif isinstance(cloth_side, tuple | list):
+        if len(cloth_side) != 2:
+            raise ValueError(f"cloth_side as a range is (min, max) in metres, got {cloth_side!r}")
+        sides = parse_side_range((float(cloth_side[0]), float(cloth_side[1])))
+    return materials, sides
+
+
 def scene_of(scene: SceneConfig | dict[str, Any] | None = None,
-             material: str | dict[str, Any] | Material | None = None, cloth_side: float | None = None) -> SceneConfig:
+             material: str | dict[str, Any] | Material | None = None, cloth_side: float | None = None
+             ) -> SceneConfig:
     """The scene an environment runs: ``scene`` (its asdict form, or None for the defaults) with its cloth made
     of ``material`` and of side ``cloth_side`` (m) where given (`cloth_env.sim.material`)."""
     if isinstance(scene, dict):

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from gymnasium.utils import EzPickle
 
-from cloth_env.envs.actions import PickerConfig, PickPlaceConfig, make_action
-from cloth_env.envs.base import ClothEnv, scene_of
+from cloth_env.envs.actions import ActionMode, PickerConfig, PickPlaceConfig, make_action
+from cloth_env.envs.base import ClothEnv
 from cloth_env.envs.coverage import coverage_ratio
-from cloth_env.sim.material import size_scale
 
 
 class ClothFlattenEnv(ClothEnv, EzPickle):
@@ -94,20 +94,24 @@ class ClothFlattenEnv(ClothEnv, EzPickle):
                  picker_substeps: int = 10, picker_height: float = 0.3, grasp_reach: float = 0.02, **kwargs: Any):
         arguments = {k: v for k, v in locals().items() if k not in ("self", "__class__", "kwargs")}
         EzPickle.__init__(self, **arguments, **kwargs)
-        action_mode = self.check_action_mode(action_mode)
-        kwargs["scene"] = scene = scene_of(kwargs.pop("scene", None), kwargs.pop("material", None),
-                                           kwargs.pop("cloth_side", None))
-        pick_workspace *= size_scale(scene.cloth.side)  # the lengths are the 0.5 m cloth's
+        self._mode = self.check_action_mode(action_mode)
         if max_actions < 1 or not 0 < success_coverage <= 1.05:
             raise ValueError(f"need max_actions >= 1 and success_coverage in (0, 1.05], got {max_actions}, "
                              f"{success_coverage}")
-        action = make_action(action_mode, PickPlaceConfig(pick_workspace, clearance, place_height, move_speed,
-                                                          settle_max_time),
-                             PickerConfig(picker_step, int(picker_substeps), pick_workspace, picker_height,
-                                          grasp_reach))
+        self._pick_workspace = float(pick_workspace)
+        """The pick workspace of the 0.5 m cloth (m)."""
+        self._place = PickPlaceConfig(clearance=clearance, place_height=place_height, move_speed=move_speed,
+                                      settle_max_time=settle_max_time)
+        self._picker = PickerConfig(picker_step, int(picker_substeps), height=picker_height, grasp_reach=grasp_reach)
         self.success_coverage = float(success_coverage)
         self.start_coverage = 0.0
-        super().__init__(action, int(max_actions) if action_mode == "pick_place" else None, **kwargs)
+        super().__init__(None, int(max_actions) if self._mode == "pick_place" else None, **kwargs)
+
+    def build_action(self, scale: float) -> ActionMode:
+        """``pick_place`` or ``picker`` with the pick workspace scaled."""
+        workspace = self._pick_workspace * scale
+        return make_action(self._mode, replace(self._place, pick_workspace=workspace),
+                           replace(self._picker, pick_workspace=workspace))
 
     def score(self) -> float:
         """Coverage of the current state (1.0: flat)."""

@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from gymnasium.utils import EzPickle
 
-from cloth_env.envs.actions import PickerConfig, PickPlaceConfig, make_action
-from cloth_env.envs.base import ClothEnv, scene_of
-from cloth_env.sim.material import size_scale
+from cloth_env.envs.actions import ActionMode, PickerConfig, PickPlaceConfig, make_action
+from cloth_env.envs.base import ClothEnv
 
 FOLD_LINES = ("mid_row", "mid_col", "diagonal")
 """The fold lines, in grid terms: across the middle row (vertex (r, c) meets (n-1-r, c)), across the middle
@@ -124,29 +124,32 @@ class ClothFoldEnv(ClothEnv, EzPickle):
                  grasp_reach: float = 0.02, start_states: str | os.PathLike = "flat", **kwargs: Any):
         arguments = {k: v for k, v in locals().items() if k not in ("self", "__class__", "kwargs")}
         EzPickle.__init__(self, **arguments, **kwargs)
-        action_mode = self.check_action_mode(action_mode)
-        kwargs["scene"] = scene = scene_of(kwargs.pop("scene", None), kwargs.pop("material", None),
-                                           kwargs.pop("cloth_side", None))
-        pick_workspace *= size_scale(scene.cloth.side)  # the lengths are the 0.5 m cloth's
-        success_gap *= size_scale(scene.cloth.side)
+        self._mode = self.check_action_mode(action_mode)
         fold_lines = tuple(fold_lines)
         if not fold_lines or set(fold_lines) - set(FOLD_LINES):
             raise ValueError(f"fold_lines must be a non-empty subset of {FOLD_LINES}, got {fold_lines}")
         if max_actions < 1 or not success_gap > 0:
             raise ValueError(f"need max_actions >= 1 and success_gap > 0, got {max_actions}, {success_gap}")
-        action = make_action(action_mode, PickPlaceConfig(pick_workspace, clearance, place_height, move_speed,
-                                                          settle_max_time, arc=arc),
-                             PickerConfig(picker_step, int(picker_substeps), pick_workspace, picker_height,
-                                          grasp_reach))
-        self.success_gap, self.fold_lines = float(success_gap), fold_lines
+        self._lengths = (float(pick_workspace), float(success_gap))
+        """``(pick_workspace, success_gap)`` of the 0.5 m cloth (m)."""
+        self._place = PickPlaceConfig(clearance=clearance, place_height=place_height, move_speed=move_speed,
+                                      settle_max_time=settle_max_time, arc=arc)
+        self._picker = PickerConfig(picker_step, int(picker_substeps), height=picker_height, grasp_reach=grasp_reach)
+        self.fold_lines = fold_lines
         self.fold_line = fold_lines[0]
         self.fold_start: np.ndarray | None = None
         self._direction, self._start_distance = np.zeros(2), 1.0
         self._last_progress = 0.0
         """`_progress` at the last reward."""
         self._pending_line: str | None = None
-        super().__init__(action, None if action_mode == "picker" else int(max_actions), goal_dim=2,
+        super().__init__(None, None if self._mode == "picker" else int(max_actions), goal_dim=2,
                          start_states=start_states, **kwargs)
+
+    def build_action(self, scale: float) -> ActionMode:
+        """``pick_place`` or ``picker`` with the pick workspace and the success gap scaled."""
+        workspace, self.success_gap = (length * scale for length in self._lengths)
+        return make_action(self._mode, replace(self._place, pick_workspace=workspace),
+                           replace(self._picker, pick_workspace=workspace))
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:

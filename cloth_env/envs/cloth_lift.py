@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from gymnasium.utils import EzPickle
 
 from cloth_env.envs.actions import ActionMode, PickerConfig, PickLift, PickLiftConfig, make_action
-from cloth_env.envs.base import ClothEnv, scene_of
-from cloth_env.sim.material import size_scale
+from cloth_env.envs.base import ClothEnv
 
 
 class ClothLiftEnv(ClothEnv, EzPickle):
@@ -157,39 +157,38 @@ class ClothLiftEnv(ClothEnv, EzPickle):
                  picker_step: float = 0.02, picker_substeps: int = 10, grasp_reach: float = 0.02, **kwargs: Any):
         arguments = {k: v for k, v in locals().items() if k not in ("self", "__class__", "kwargs")}
         EzPickle.__init__(self, **arguments, **kwargs)  # pickling rebuilds the env from its arguments
-        action_mode = self.check_action_mode(action_mode)
-        kwargs["scene"] = scene = scene_of(kwargs.pop("scene", None), kwargs.pop("material", None),
-                                           kwargs.pop("cloth_side", None))
-        scale = size_scale(scene.cloth.side)  # the lengths are the 0.5 m cloth's
-        height_cap, pick_workspace, release_height = height_cap * scale, pick_workspace * scale, release_height * scale
+        self._mode = self.check_action_mode(action_mode)
         if not max_attempts > 0:
             raise ValueError(f"max_attempts must be positive, got {max_attempts!r}")
         if not 0 < success_threshold <= 1:
             raise ValueError(f"need success_threshold in (0, 1], got success_threshold={success_threshold}")
-        self.height_cap = float(height_cap)
         self.lift_threshold = float(lift_threshold)
         self.success_threshold = float(success_threshold)
         self.time_penalty = float(time_penalty)
         self.success_bonus = float(success_bonus)
-        self.max_attempts, self.pick_workspace = int(max_attempts), float(pick_workspace)
-        self.lifter = PickLift(PickLiftConfig(
-            pick_workspace=float(pick_workspace), height_cap=self.height_cap, lift_speed=float(lift_speed),
-            hold_min_time=float(hold_min_time), hold_max_time=float(hold_max_time),
-            hold_speed_tol=float(hold_speed_tol), release_height=float(release_height),
-            settle_max_time=float(settle_max_time), settle_speed_tol=float(settle_speed_tol),
-            lift_threshold=self.lift_threshold))
+        self.max_attempts = int(max_attempts)
+        self._lengths = (float(height_cap), float(pick_workspace), float(release_height))
+        """``(height_cap, pick_workspace, release_height)`` of the 0.5 m cloth (m)."""
+        self._lift = PickLiftConfig(
+            lift_speed=float(lift_speed), hold_min_time=float(hold_min_time), hold_max_time=float(hold_max_time),
+            hold_speed_tol=float(hold_speed_tol), settle_max_time=float(settle_max_time),
+            settle_speed_tol=float(settle_speed_tol), lift_threshold=self.lift_threshold)
+        self._picker = PickerConfig(step=float(picker_step), substeps=int(picker_substeps),
+                                    grasp_reach=float(grasp_reach))
+        super().__init__(None, self.max_attempts if self._mode == "pick_lift" else None, **kwargs)
+
+    def build_action(self, scale: float) -> ActionMode:
+        """``pick_lift`` or ``picker`` with the height cap, pick workspace and release height scaled."""
+        height_cap, pick_workspace, release_height = (length * scale for length in self._lengths)
+        self.height_cap, self.pick_workspace = height_cap, pick_workspace
+        self.lifter = PickLift(replace(self._lift, pick_workspace=pick_workspace, height_cap=height_cap,
+                                       release_height=release_height))
         """The ``pick_lift`` physics (also used by `lift_vertex` in ``picker`` mode)."""
-        action: ActionMode
-        max_actions: int | None
-        if action_mode == "pick_lift":
-            action, max_actions = self.lifter, self.max_attempts
-        else:
-            action = make_action(action_mode, picker=PickerConfig(
-                step=float(picker_step), substeps=int(picker_substeps), pick_workspace=float(pick_workspace),
-                height=self.height_cap, grasp_reach=float(grasp_reach)))
-            max_actions = None
-        super().__init__(action, max_actions, **kwargs)
         self.home = self.lifter.home
+        if self._mode == "pick_lift":
+            return self.lifter
+        return make_action(self._mode, picker=replace(self._picker, pick_workspace=pick_workspace,
+                                                      height=height_cap))
 
     # ------------------------------------------------------------------ task
     def score(self) -> float:

@@ -78,11 +78,10 @@ class EstimatedCentrePolicy:
     def __init__(self, env: gym.Env):
         unwrapped = _pick_lift_env(env, "centre_estimated")
         _mesh_obs(unwrapped, "centre_estimated")
-        self.layout, self.centre = unwrapped.layout, _centre_index(unwrapped)
-        self.workspace = unwrapped.pick_workspace
+        self.env, self.layout, self.centre = unwrapped, unwrapped.layout, _centre_index(unwrapped)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return _pick_action(self.layout.split(obs)["mesh"][..., self.centre, :2], self.workspace)
+        return _pick_action(self.layout.split(obs)["mesh"][..., self.centre, :2], self.env.pick_workspace)
 
 
 class TrueCentrePolicy:
@@ -153,13 +152,16 @@ class FlattenPolicy:
     def __init__(self, env: gym.Env, max_shift: float = 0.05, anchor_height: float | None = 0.004,
                  anchor_weight: float = 0.1):
         unwrapped = _mesh_env(env, "scripted flatten", "ClothFlattenEnv")
-        cloth = unwrapped.scene.cloth
+        self.env, self.layout, self.max_shift = unwrapped, unwrapped.layout, max_shift
+        self.anchor_height, self.anchor_weight = anchor_height, anchor_weight
+
+    @property
+    def template(self) -> np.ndarray:
+        """``(V, 2)`` xy (m) of the episode's cloth laid flat at the table's centre."""
+        cloth = self.env.sim.cloth
         t = np.linspace(-cloth.side / 2, cloth.side / 2, cloth.grid_n)
         gx, gy = np.meshgrid(t, t, indexing="ij")
-        self.template = np.stack([gx.ravel(), gy.ravel()], axis=1)
-        self.layout, self.radius = unwrapped.layout, cloth.grasp_radius
-        self.workspace, self.max_shift = unwrapped.action.workspace, max_shift
-        self.anchor_height, self.anchor_weight = anchor_height, anchor_weight
+        return np.stack([gx.ravel(), gy.ravel()], axis=1)
 
     def weights(self, mesh: np.ndarray) -> np.ndarray | None:
         """``(V,)`` weights of the fit for ``mesh (V, 3)``: 1 on the table layer, ``anchor_weight`` above it."""
@@ -172,9 +174,10 @@ class FlattenPolicy:
         mesh = self.layout.split(obs)["mesh"]
         target = fit_flat(mesh, self.template, self.max_shift, self.weights(mesh))
         gap = np.linalg.norm(target - mesh[:, :2], axis=1)
-        gap[~top_vertices(mesh, self.radius)] = -1.0
+        gap[~top_vertices(mesh, self.env.sim.cloth.grasp_radius)] = -1.0
         i = int(np.argmax(gap))
-        return np.concatenate([_pick_action(mesh[i, :2], self.workspace), _pick_action(target[i], self.workspace)])
+        workspace = self.env.action.workspace
+        return np.concatenate([_pick_action(mesh[i, :2], workspace), _pick_action(target[i], workspace)])
 
 
 class FoldPolicy:
@@ -198,13 +201,11 @@ class FoldPolicy:
 
         unwrapped = _mesh_env(env, "scripted fold", "ClothFoldEnv")
         n = unwrapped.scene.cloth.grid_n
-        self.n, self.layout, self.workspace = n, unwrapped.layout, unwrapped.action.workspace
+        self.env, self.n, self.layout = unwrapped, n, unwrapped.layout
         # an estimated mesh may carry a turned labelling, in which the task's diagonal is the anti-diagonal
         self.lines = (*FOLD_LINES, "anti_diagonal")
-        scale = unwrapped.size_scale  # the lengths are the 0.5 m cloth's
-        self.grippers, self.done_gap = unwrapped.action.grippers, done_gap * scale
-        undershoot = undershoot or {"mid_row": 0.04, "mid_col": 0.04, "diagonal": 0.05, "anti_diagonal": 0.05}
-        self.undershoot = {line: length * scale for line, length in undershoot.items()}
+        self.grippers, self._done_gap = unwrapped.action.grippers, done_gap
+        self._undershoot = undershoot or {"mid_row": 0.04, "mid_col": 0.04, "diagonal": 0.05, "anti_diagonal": 0.05}
         m = n // 2
         corners = {"mid_row": [(0, 0), (0, n - 1)], "mid_col": [(0, 0), (n - 1, 0)], "diagonal": [(n - 1, 0)],
                    "anti_diagonal": [(n - 1, n - 1)]}
@@ -227,6 +228,16 @@ class FoldPolicy:
 
         return max(self.lines, key=lambda line: abs(float(line_direction(mesh, self.n, line) @ goal)))
 
+    @property
+    def done_gap(self) -> float:
+        """``done_gap`` (m) of the episode's cloth (the lengths are the 0.5 m cloth's)."""
+        return self._done_gap * self.env.size_scale
+
+    @property
+    def undershoot(self) -> dict[str, float]:
+        """``undershoot`` (m) per line for the episode's cloth."""
+        return {line: length * self.env.size_scale for line, length in self._undershoot.items()}
+
     def _place(self, mesh: np.ndarray, i: int, j: int, line: str) -> np.ndarray:
         move = mesh[j, :2] - mesh[i, :2]
         length = float(np.linalg.norm(move))
@@ -248,8 +259,9 @@ class FoldPolicy:
             pairs = [(worst[0], worst[0])] if done else [worst]
         pairs = (pairs * self.grippers)[:self.grippers]  # one pair for both grippers: one holds it
         self.steps += 1
-        picks = [_pick_action(mesh[i, :2], self.workspace) for i, _ in pairs]
-        places = [_pick_action(self._place(mesh, i, j, line), self.workspace) for i, j in pairs]
+        workspace = self.env.action.workspace
+        picks = [_pick_action(mesh[i, :2], workspace) for i, _ in pairs]
+        places = [_pick_action(self._place(mesh, i, j, line), workspace) for i, j in pairs]
         return np.concatenate(picks + places)
 
 

@@ -30,6 +30,7 @@ import hashlib
 import json
 import multiprocessing as mp
 import os
+from collections.abc import Callable
 from dataclasses import asdict, replace
 from importlib.resources import files
 from pathlib import Path
@@ -54,7 +55,7 @@ EVAL_SETS = {"crumpled": EVAL_DIR / "crumpled_eval", "flat": EVAL_DIR / "flat_ev
 CACHE_VERSION = 2
 OLD_NAMES = {new: old for old, new in RENAMED.items()}
 ADDED_FIELDS = ("table_friction", "bending", "elastic_thickness", "poisson", "bending_integrator", "bending_substeps",
-                "materials", "cloth_sides")
+                "materials", "cloth_sides", "fine_spacing", "fine_substeps")
 """Config fields added since the pool keys were first made: left out of a key while at their defaults."""
 
 
@@ -196,18 +197,41 @@ class StartStateSource:
                     return state.astype(np.float32)
             except (OSError, ValueError):
                 pass  # a damaged file: generate it again
+        if self.draws_cloth and sim.cloth != self.cloth_of(index):
+            raise ValueError(f"pool state {index} is of another cloth than the simulator's: simulate it on "
+                             "cloth_of(index)")
         state = generate_start_state(sim, self.generator, [self.pool_seed, index])
         self._write(path, state)
         return state
 
-    def draw(self, sim: ClothSim, rng: np.random.Generator) -> tuple[np.ndarray, int]:
-        """A start state drawn with ``rng``: ``((V, 3) float32, pool index or -1 for 'generate')``."""
-        if self.source == "flat":
-            return flat_start_state(sim, rng), -1
+    @property
+    def draws_cloth(self) -> bool:
+        """Whether each start state has a cloth of its own (the generator draws materials or sides)."""
+        return self.generator.draws_cloth and self._vertices is None
+
+    def cloth_of(self, index: int) -> ClothConfig:
+        """The cloth of pool state ``index``: drawn from ``(pool_seed, index, 0, 1)`` when `draws_cloth`,
+        else the scene's."""
+        return self.generator.cloth_for(self.pool_seed, index, 0) if self.draws_cloth else self.generator.scene.cloth
+
+    def draw(self, sim: ClothSim | Callable[[ClothConfig], ClothSim], rng: np.random.Generator
+             ) -> tuple[np.ndarray, int]:
+        """A start state drawn with ``rng``: ``((V, 3) float32, pool index or -1 for 'generate' and 'flat')``.
+
+        ``sim`` is the simulator, or (for a source that `draws_cloth`) a function that returns the simulator of
+        a cloth, called with the drawn state's cloth before it is made."""
+        def sim_of(cloth: ClothConfig) -> ClothSim:
+            return sim if isinstance(sim, ClothSim) else sim(cloth)
+
         if self.pool_size is None:
-            return generate_start_state(sim, self.generator, [int(s) for s in rng.integers(2**62, size=2)]), -1
+            seeded = self.draws_cloth or self.source == "generate"
+            seed = [int(s) for s in rng.integers(2**62, size=2)] if seeded else []
+            cloth = self.generator.cloth_for(seed[0], seed[1], 1) if self.draws_cloth else self.generator.scene.cloth
+            if self.source == "flat":
+                return flat_start_state(sim_of(cloth), rng), -1
+            return generate_start_state(sim_of(cloth), self.generator, seed), -1
         index = int(rng.integers(self.pool_size))
-        return self.state(sim, index), index
+        return self.state(sim_of(self.cloth_of(index)), index), index
 
     def _write(self, path: Path, state: np.ndarray) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)

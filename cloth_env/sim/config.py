@@ -57,10 +57,16 @@ class ClothConfig:
     """Poisson's ratio nu of the bending elasticity."""
     bending_integrator: str = "Euler"
     """MuJoCo integrator of a cloth with ``bending`` > 0 (``implicitfast`` refuses flex elasticity)."""
-    bending_substeps: int = 2
-    """The fewest physics substeps a ``timestep`` of a cloth with ``bending`` > 0, held or not (in place of
-    ``held_substeps``): explicit bending needs the shorter step all the time, and more of them for a stiffer,
-    lighter or finer cloth (`substeps`)."""
+    bending_substeps: int = 1
+    """The fewest physics substeps a ``timestep`` of a cloth with ``bending`` > 0 while no gripper holds it:
+    explicit bending needs more of them for a stiffer, lighter or finer cloth (`substeps`)."""
+    fine_spacing: float = 0.0175
+    """Edge length (m) below which a cloth takes ``fine_substeps`` while no gripper holds it, at the 5 ms step
+    (times (timestep / 5 ms)^2 at another: the stretch goes as the step squared over the edge length). Shorter
+    edges stretch more at the same step (a 0.25 m soft cloth at one substep settled with its longest edge at
+    1.055x rest at the median, a 0.5 m one at 1.029x), so cloths under 0.35 m at 21x21 step twice."""
+    fine_substeps: int = 2
+    """Physics substeps a ``timestep`` of a cloth finer than ``fine_spacing`` while no gripper holds it."""
     edge_solref: tuple[float, float] = (0.01, 1.0)
     """MuJoCo ``solref`` (time constant s, damping ratio) of the edge equality constraints: 2x the
     time step, the stiffest MuJoCo allows; softer edges over-stretch under a one-point grasp."""
@@ -107,9 +113,9 @@ class ClothConfig:
             object.__setattr__(self, "radius", radius)
         if self.side <= 0 or self.mass <= 0 or radius <= 0 or self.timestep <= 0:
             raise ValueError("side, mass, radius and timestep must be positive")
-        if self.held_substeps < 1 or self.bending_substeps < 1:
-            raise ValueError(f"held_substeps and bending_substeps must be at least 1, got {self.held_substeps}, "
-                             f"{self.bending_substeps}")
+        if min(self.held_substeps, self.bending_substeps, self.fine_substeps) < 1:
+            raise ValueError(f"held_substeps, bending_substeps and fine_substeps must be at least 1, got "
+                             f"{self.held_substeps}, {self.bending_substeps}, {self.fine_substeps}")
         if self.bending < 0 or self.elastic_thickness <= 0 or not 0 <= self.poisson < 0.5:
             raise ValueError(f"need bending >= 0 N m, elastic_thickness > 0 m and 0 <= poisson < 0.5, got "
                              f"{self.bending}, {self.elastic_thickness}, {self.poisson}")
@@ -135,16 +141,21 @@ class ClothConfig:
         return 12.0 * self.bending * (1.0 - self.poisson ** 2) / self.elastic_thickness ** 3
 
     def substeps(self, holding: bool) -> int:
-        """Physics substeps a ``timestep``: ``held_substeps`` while a gripper holds a cloth without bending and 1
-        otherwise; for a cloth with bending at least ``bending_substeps``, and as many as an explicit plate's
-        stability needs: its highest bending frequency grows as sqrt(D / density) / spacing^2, so the step
-        shrinks with it, from the reference of `BENDING_STABLE` (a stiff 0.5 m cloth stable at 2.5 ms)."""
+        """Physics substeps a ``timestep``: ``held_substeps`` while a gripper holds the cloth and 1 otherwise
+        (``fine_substeps`` for a cloth finer than ``fine_spacing``); for a cloth with bending at least
+        ``bending_substeps`` unheld, and as many as an explicit plate's stability needs: its highest bending
+        frequency grows as sqrt(D / density) / spacing^2, so the step shrinks with it, from the reference of
+        `BENDING_STABLE` (a stiff 0.5 m cloth stable at 2.5 ms)."""
+        fine = self.spacing < self.fine_spacing * (self.timestep / 0.005) ** 2
+        least = self.held_substeps if holding else self.fine_substeps if fine else 1
+        if self.bending > 0 and not holding:
+            least = max(least, self.bending_substeps)
         if self.bending <= 0:
-            return self.held_substeps if holding else 1
+            return least
         spacing, d_over_rho, step = BENDING_STABLE
         density = self.mass / self.side ** 2
         need = (spacing / self.spacing) ** 2 * (self.bending / density / d_over_rho) ** 0.5 * self.timestep / step
-        return max(self.bending_substeps, int(np.ceil(need - 1e-9)))
+        return max(least, int(np.ceil(need - 1e-9)))
 
 
 @dataclass(frozen=True)

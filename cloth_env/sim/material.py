@@ -110,10 +110,21 @@ def material_record(cloth: ClothConfig) -> np.ndarray:
                     dtype=np.float32)
 
 
+DENSITY_SPREAD = 0.15
+"""How far (a share of its range) a drawn density may lie from the place of the drawn bending rigidity in its
+range (`MaterialRanges`)."""
+
+
 @dataclass(frozen=True)
 class MaterialRanges:
     """The ranges a generator draws each sequence's material from: ``(low, high)`` per `Material` field
-    (``bending`` log-uniform over D > 0, the others uniform; ``low == high`` fixes a field)."""
+    (``bending`` log-uniform over D > 0, the others uniform; ``low == high`` fixes a field).
+
+    The density follows the bending rigidity: it is drawn at the place of D in its range, moved by up to
+    `DENSITY_SPREAD` of the range either way (reflected at the ends, so each of the two stays uniform over its
+    own range). A thicker fabric is both stiffer and heavier (D grows as the cube of the thickness, the density
+    linearly), and an explicit plate's stable step shrinks with sqrt(D / density) (`ClothConfig.substeps`): a
+    stiff cloth as light as silk would cost the generator the most substeps of all and exists least."""
 
     bending: tuple[float, float] = (1e-6, 1e-3)
     density: tuple[float, float] = (0.15, 0.6)
@@ -133,8 +144,12 @@ class MaterialRanges:
     def draw(self, rng: np.random.Generator) -> Material:
         """One material, its fields in declaration order (so a seed always gives the same material)."""
         lo, hi = self.bending
-        values = {"bending": math.exp(rng.uniform(math.log(lo), math.log(hi)))}
-        for name in ("density", "table_friction", "self_friction", "damping"):
+        place = float(rng.uniform())
+        values = {"bending": math.exp(math.log(lo) + place * (math.log(hi) - math.log(lo)))}
+        place = abs(place + float(rng.uniform(-DENSITY_SPREAD, DENSITY_SPREAD)))
+        lo, hi = self.density
+        values["density"] = lo + (2.0 - place if place > 1.0 else place) * (hi - lo)
+        for name in ("table_friction", "self_friction", "damping"):
             lo, hi = getattr(self, name)
             values[name] = float(rng.uniform(lo, hi))
         return Material(**values)

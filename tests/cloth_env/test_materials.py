@@ -31,8 +31,22 @@ def test_the_default_material_is_the_default_cloth_and_the_ends_differ():
     assert soft.side == 0.3 and soft.mass == pytest.approx(0.15 * 0.09) and soft.radius == pytest.approx(0.003)
     assert stiff.bending > 10 * soft.bending and stiff.substeps(False) >= 2
     assert ClothConfig().substeps(False) == 1 and ClothConfig().substeps(True) == 2  # today's physics
+    fine = ClothConfig(side=0.3)  # edges of 15 mm stretch more at one step: two while not held
+    assert fine.substeps(False) == 2 and fine.substeps(True) == 2 and ClothConfig(side=0.36).substeps(False) == 1
+    thesis = ClothConfig(grid_n=51, timestep=0.0025)  # 10 mm edges at half the step: as stiff as the default
+    assert thesis.substeps(False) == 1 and thesis.substeps(True) == 2
     record = material_record(stiff)
     assert record.shape == (len(storage.MATERIAL_KEYS),) and record[0] == pytest.approx(stiff.bending)
+
+
+def test_drawn_densities_follow_the_bending_and_stay_uniform():
+    rng = np.random.default_rng(0)
+    drawn = [MaterialRanges().draw(rng) for _ in range(2000)]
+    place = np.log10([m.bending for m in drawn]) + 6  # 0 to 3
+    density = np.array([m.density for m in drawn])
+    assert np.corrcoef(place, density)[0, 1] > 0.9  # a stiff fabric is a heavy one
+    assert 0.15 <= density.min() and density.max() <= 0.6
+    assert np.histogram(density, bins=5, range=(0.15, 0.6))[0].min() > 330  # about uniform: 400 a bin
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,70 @@
+"""Environments on a cloth drawn per start state: ``material="random"`` and ``cloth_side="random"``."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import cloth_env  # noqa: F401  (registers the tasks)
+from cloth_env.data.generator import GeneratorConfig
+from cloth_env.envs.start_states import StartStateSource
+from cloth_env.sim.material import SIDE_RANGE, MaterialRanges
+from cloth_env.sim.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.sim.simulator import ClothSim
+
+SMALL_SCENE = SceneConfig(cloth=ClothConfig(grid_n=9), camera=CameraConfig(width=32, height=32))
+
+
+def make(task: str = "ClothFlatten-v0", **kwargs):
+    options = {"obs_mode": "mesh_true", "scene": SMALL_SCENE, "material": "random", "cloth_side": "random",
+               "start_states": "flat", **kwargs}
+    return gym.make(task, **options)
+
+
+def test_each_episode_draws_its_cloth_from_the_seed_and_the_task_follows_its_size():
+    env = make()
+    sides, first = [], None
+    for seed in range(3):
+        obs, info = env.reset(seed=seed)
+        u = env.unwrapped
+        assert u.sim.cloth.side == info["cloth_side"] and u.sim.cloth.bending == info["bending"] > 0
+        assert SIDE_RANGE[0] <= info["cloth_side"] <= SIDE_RANGE[1]
+        assert u.action.workspace == pytest.approx(0.5 * info["cloth_side"] / 0.5)  # the 0.5 m cloth's 0.5 m
+        assert env.observation_space.contains(obs)
+        obs, _, _, _, step = env.step(env.action_space.sample())
+        assert not step["sim_unstable"] and 0 < step["coverage"] <= 1.05
+        sides.append(info["cloth_side"])
+        first = first if first is not None else obs
+    assert len(set(sides)) == 3
+    obs, info = env.reset(seed=0)  # the same seed: the same cloth and start
+    assert info["cloth_side"] == sides[0]
+    env.close()
+
+
+def test_a_fixed_cloth_reports_no_draw_and_keeps_the_lengths():
+    env = gym.make("ClothLift-v0", obs_mode="mesh_true", scene=SMALL_SCENE, cloth_side=0.3, start_states="flat")
+    _, info = env.reset(seed=0)
+    assert "cloth_side" not in info and env.unwrapped.height_cap == pytest.approx(0.24)
+    env.close()
+
+
+def test_a_pool_state_has_its_own_cloth_and_is_simulated_on_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("CLOTHLIFT_CACHE_DIR", str(tmp_path))
+    generator = GeneratorConfig(scene=SMALL_SCENE, max_actions=1, materials=MaterialRanges(), cloth_sides=SIDE_RANGE)
+    pool = StartStateSource("cache", generator, pool_size=2, pool_seed=0)
+    assert pool.draws_cloth and pool.cloth_of(0) == pool.cloth_of(0) != pool.cloth_of(1)
+    assert pool.directory != StartStateSource("cache", GeneratorConfig(scene=SMALL_SCENE), 2, 0).directory
+    with pytest.raises(ValueError, match="another cloth"):
+        pool.state(ClothSim(SMALL_SCENE), 0)
+    state = pool.state(ClothSim(SceneConfig(cloth=pool.cloth_of(0), camera=SMALL_SCENE.camera)), 0)
+    assert state.shape == (81, 3) and np.isfinite(state).all()
+    side = pool.cloth_of(0).side
+    assert np.ptp(state[:, :2], axis=0).max() < side * 1.2  # a cloth of its own size
+
+
+def test_estimated_meshes_need_a_checkpoint_of_every_drawn_size(env_files):
+    with pytest.raises(Exception, match="trained on a 0.5 m cloth"):
+        make(obs_mode="mesh_estimated", checkpoint=env_files["checkpoint"])
+    with pytest.raises(ValueError, match="'random'"):
+        make(cloth_side="big")
