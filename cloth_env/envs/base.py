@@ -116,8 +116,8 @@ class ClothEnv(gym.Env):
     With a "random" material or side each start state has a cloth of its own, drawn from its seed: state ``i``
     of a "cache" pool always has the same cloth (`StartStateSource.cloth_of`), and a "generate" or "flat"
     draw takes its cloth from the episode's seed; `reset` rebuilds the simulator (``self.sim``) and the task's
-    `build_action` for it, and ``info["cloth_side"]`` and ``info["bending"]`` name it. A start state given as a
-    path keeps the scene's cloth.
+    `build_action` for it, and ``info["cloth_side"]`` and ``info["bending"]`` name it. Start states from a path
+    have no cloth of their own and are refused then; a ``reset`` option ``start_state`` keeps the current cloth.
     """
 
     metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}

@@ -110,20 +110,23 @@ def flat_start_state(sim: ClothSim, rng: np.random.Generator, max_offset: float 
     return sim.vertices()
 
 
-def load_vertices(path: str | os.PathLike, num_vertices: int) -> np.ndarray:
+def load_vertices(path: str | os.PathLike, num_vertices: int, cloth_side: float | None = None) -> np.ndarray:
     """``(N, V, 3)`` float32 vertices from a dataset directory, a state store (`clothlift.core.store`) or a
-    ``.npy`` / ``.npz`` file, checked."""
+    ``.npy`` / ``.npz`` file, checked: against ``cloth_side`` (m) too where the source records its cloths."""
     path = Path(path)
+    sides = None
     if path.is_dir() and (path / "states.json").is_file():
         from clothlift.core.store import open_states
 
-        vertices = open_states(path).vertices
+        store = open_states(path)
+        vertices, sides = store.vertices, store.cloth_side
     elif path.is_dir():
-        from clothlift.core.storage import read_manifest, read_shard
+        from clothlift.core.storage import read_manifest, read_shard, shard_defaults
 
         manifest = read_manifest(path)
-        vertices = np.concatenate([read_shard(path / s["file"], s["sha256"])["vertices"]
-                                   for s in manifest["shards"]])
+        shards = [shard_defaults(read_shard(path / s["file"], s["sha256"]), manifest) for s in manifest["shards"]]
+        vertices = np.concatenate([shard["vertices"] for shard in shards])
+        sides = np.concatenate([shard["cloth_side"] for shard in shards])
     elif path.suffix == ".npy" and path.is_file():
         vertices = np.load(path, allow_pickle=False)
     elif path.suffix == ".npz" and path.is_file():
@@ -138,6 +141,10 @@ def load_vertices(path: str | os.PathLike, num_vertices: int) -> np.ndarray:
                          f"(N, {num_vertices}, 3): generate them with the same grid size")
     if not np.isfinite(vertices).all():
         raise ValueError(f"start states in {path} hold NaN or infinite vertices")
+    if cloth_side is not None and sides is not None and np.abs(sides - cloth_side).max() > 1e-4:
+        other = float(sides[np.argmax(np.abs(sides - cloth_side))])
+        raise ValueError(f"start states in {path} include a {other:g} m cloth, and this environment's cloth is "
+                         f"{cloth_side:g} m: pass start_states='cache' (generated for its cloth) or states of its size")
     return vertices
 
 
@@ -166,7 +173,12 @@ class StartStateSource:
             if source == "eval":
                 raise ValueError("start_states='eval' names a task's shipped set: pass the path of one of "
                                  f"{sorted(EVAL_SETS)} (cloth_env.envs.start_states.EVAL_SETS)")
-            self._vertices = load_vertices(source, num_vertices or generator.scene.cloth.num_vertices)
+            if generator.draws_cloth:
+                raise ValueError(f"a 'random' material or cloth side draws a cloth for each start state, which "
+                                 f"start states from {str(source)!r} do not have: use start_states 'cache', "
+                                 "'generate' or 'flat'")
+            self._vertices = load_vertices(source, num_vertices or generator.scene.cloth.num_vertices,
+                                           generator.scene.cloth.side)
             self.pool_size = len(self._vertices)
 
     @property
@@ -207,7 +219,7 @@ class StartStateSource:
     @property
     def draws_cloth(self) -> bool:
         """Whether each start state has a cloth of its own (the generator draws materials or sides)."""
-        return self.generator.draws_cloth and self._vertices is None
+        return self.generator.draws_cloth
 
     def cloth_of(self, index: int) -> ClothConfig:
         """The cloth of pool state ``index``: drawn from ``(pool_seed, index, 0, 1)`` when `draws_cloth`,

@@ -68,3 +68,10 @@ def test_estimated_meshes_need_a_checkpoint_of_every_drawn_size(env_files):
         make(obs_mode="mesh_estimated", checkpoint=env_files["checkpoint"])
     with pytest.raises(ValueError, match="'random'"):
         make(cloth_side="big")
+
+
+def test_start_states_of_another_cloth_are_refused(env_files):
+    with pytest.raises(ValueError, match="0.5 m cloth, and this environment's cloth is 0.3 m"):
+        gym.make("ClothLift-v0", obs_mode="mesh_true", cloth_side=0.3, start_states="eval")
+    with pytest.raises(ValueError, match="draws a cloth for each start state"):
+        make(start_states=env_files["start_states"])
