@@ -8,7 +8,7 @@ checkpoint's provenance store the model as `CameraModel.to_dict`.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -143,6 +143,15 @@ class CameraModel:
         world = rot @ np.asarray(self.world_from_camera, dtype=np.float64)
         return CameraModel(self.width, self.height, self.fx, self.fy, self.cx, self.cy, tuple(position),
                            tuple(map(tuple, world)), self.znear, self.zfar)
+
+    def scaled(self, factor: float) -> CameraModel:
+        """This camera in the world scaled by ``factor`` about its origin (x -> factor x): the same image of a
+        scene ``factor`` times the size, its depth ``factor`` times as far."""
+        factor = float(factor)
+        if not factor > 0:
+            raise ValueError(f"scale factor must be positive, got {factor}")
+        return replace(self, position=tuple(factor * v for v in self.position), znear=self.znear * factor,
+                       zfar=self.zfar * factor)
 
     def camera_frame(self, points: np.ndarray) -> np.ndarray:
         """World points ``(..., 3)`` (m) in the camera frame ``(..., 3)`` (m; z along the optical axis)."""

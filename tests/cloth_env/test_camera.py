@@ -96,3 +96,15 @@ def test_a_quarter_turn_of_the_cloth_is_a_quarter_turn_of_its_depth_image(flat):
     sim.reset()
     with pytest.raises(ValueError, match="square image"):
         check_rotatable(camera_model(CameraConfig(width=160, height=128)))
+
+
+def test_a_scaled_camera_sees_a_scaled_world_in_the_same_pixels():
+    from clothlift.core.camera import CameraModel
+
+    camera = CameraModel.top_down(64, 48, 45.0, (0.05, -0.02, 1.4))
+    points = np.array([[0.1, 0.05, 0.02], [-0.2, 0.1, 0.3]])
+    bigger = camera.scaled(0.5 / 0.3)
+    np.testing.assert_allclose(bigger.project(points * 0.5 / 0.3), camera.project(points), atol=1e-9)
+    depth = np.full((48, 64), 1.3, dtype=np.float32)
+    np.testing.assert_allclose(bigger.backproject(depth * 0.5 / 0.3), camera.backproject(depth) * 0.5 / 0.3,
+                               atol=1e-5)
