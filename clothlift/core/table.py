@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from clothlift.core.camera import CameraModel
+from clothlift.core.camera import CameraModel, table_frame
 
 MIN_TABLE_PIXELS = 200
 """Fewer table pixels than this cannot place the plane: `fit_table_plane` raises."""
@@ -66,3 +66,16 @@ def fit_table_plane(depth: np.ndarray, camera: CameraModel, mask: np.ndarray | N
     if normal @ (np.asarray(camera.position) - centre) < 0:  # the normal points towards the camera
         normal, offset = -normal, -offset
     return np.array([*normal, offset])
+
+
+def camera_in_table_frame(camera: CameraModel, plane: np.ndarray) -> CameraModel:
+    """``camera`` (its pose in the rig's frame) expressed in the frame of the table ``plane`` ``(4,)`` of that
+    frame (`clothlift.core.camera.table_frame`: the table top at z = 0, its normal along +z)."""
+    rotation, translation = table_frame(np.asarray(plane, dtype=np.float64))
+    return camera.moved(rotation.T, -rotation.T @ translation)
+
+
+def tilt_deg(camera: CameraModel) -> float:
+    """Angle (degrees) between ``camera``'s optical axis and straight down (-z of its frame)."""
+    axis = np.asarray(camera.world_from_camera, dtype=np.float64)[:, 2]
+    return float(np.degrees(np.arccos(np.clip(-axis[2] / np.linalg.norm(axis), -1.0, 1.0))))

@@ -82,8 +82,8 @@ def refine_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel
         pick = rng.integers(0, max(len(cloth), 1), config.points)
         points.append(cloth[pick] if len(cloth) else np.zeros((config.points, 3), np.float32))
     observed = torch.from_numpy(np.stack(points))                             # (B, P, 3)
-    camera_z = camera.position[2]
-    bare = torch.from_numpy(np.ascontiguousarray(depth >= camera_z - radius / 2 - 0.002))  # (B, H, W) table pixels
+    heights = np.stack([camera.backproject(image)[:, 2].reshape(image.shape) for image in depth])
+    bare = torch.from_numpy(np.ascontiguousarray(heights <= radius / 2 + 0.002))  # (B, H, W) table pixels
     weight = torch.tensor(has_points, dtype=torch.float32)                     # (B,)
     seen = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))     # (B, H, W)
     projection = torch.tensor(camera.normalized_projection(), dtype=torch.float32)  # (3, 4), to [-1, 1]

@@ -10,13 +10,18 @@ from typing import Any
 import numpy as np
 import torch
 
-from clothlift.core.camera import CameraModel
+from clothlift.core.camera import FLAT_TABLE, CameraModel
 from clothlift.core.grid import canonical_labels
+from clothlift.core.table import TableFitError, camera_in_table_frame, fit_table_plane
 from estimator.inference.depth_input import check_depth, fill_missing
 from estimator.inference.refine import RefineConfig, refine_to_depth
 from estimator.network.checkpoint import CANONICAL, check_fits, checkpoint_paths, label_convention, load_checkpoint
 from estimator.network.config import ModelConfig
 from estimator.network.model import EstimatorModel
+
+TableSpec = str | np.ndarray
+"""The ``table=`` of `ClothStateEstimator.predict`: ``"nominal"``, ``"fit"`` or a plane ``(4,)`` / ``(B, 4)``."""
+TABLE_MODES = ("nominal", "fit")
 
 DEFAULT_CHECKPOINT = Path(str(files("clothlift.assets") / "estimator_gat.safetensors"))
 """The shipped GAT checkpoint (the repository's ``assets/``, installed as ``clothlift.assets``)."""
@@ -33,6 +38,10 @@ def predict_batched(model: EstimatorModel, depth: np.ndarray, batch_size: int = 
             x = fill_missing(torch.from_numpy(np.ascontiguousarray(depth[i:i + batch_size])).to(device))
             outs.append(model(x, all_steps=True) if all_steps else model(x))
     return torch.cat(outs, dim=1 if all_steps else 0).cpu().numpy()
+
+
+def _is_nominal(table: TableSpec) -> bool:
+    return isinstance(table, str) and table == "nominal"
 
 
 class ClothStateEstimator:
@@ -157,8 +166,73 @@ class ClothStateEstimator:
         check_depth(x, expected_depth, *((camera.znear, camera.zfar) if camera else (None, None)))
         return fill_missing(x), projection
 
-    def predict(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None
-                ) -> np.ndarray | torch.Tensor:
+    def table_planes(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None,
+                     table: TableSpec = "fit", mask: np.ndarray | None = None) -> np.ndarray:
+        """The table plane of each image, ``(B, 4)`` float64 ``(nx, ny, nz, d)`` (points with n . x = d, n the unit
+        normal towards the camera) in the frame ``camera``'s pose is given in.
+
+        Args:
+            depth: ``(H, W)`` or ``(B, H, W)`` metres (0, NaN: missing).
+            camera: the camera of ``depth``; None: the checkpoint's training camera.
+            table: ``"fit"`` (`clothlift.core.table.fit_table_plane` on each image), ``"nominal"`` (z = 0 of the
+                camera's frame) or a plane ``(4,)`` (every image) or ``(B, 4)`` (one an image).
+            mask: ``(H, W)`` or ``(B, H, W)`` bool, the pixels that may be table (``"fit"`` only); default all.
+
+        Raises:
+            TableFitError: ``"fit"`` with too little table in an image (fewer than
+                `clothlift.core.table.MIN_TABLE_PIXELS` valid pixels on one plane).
+            ValueError: a plane that is not ``(4,)`` / ``(B, 4)`` with a unit normal towards the camera.
+        """
+        images = np.asarray(depth.detach().cpu() if isinstance(depth, torch.Tensor) else depth, dtype=np.float64)
+        images = images[None] if images.ndim == 2 else images
+        if isinstance(table, str) and table not in TABLE_MODES:
+            raise ValueError(f"table must be one of {TABLE_MODES} or a plane (nx, ny, nz, d), got {table!r}")
+        if _is_nominal(table):
+            return np.tile(np.asarray(FLAT_TABLE), (len(images), 1))
+        camera = self._camera_for_table(camera)
+        if isinstance(table, str):
+            masks = None if mask is None else np.broadcast_to(np.asarray(mask, dtype=bool), images.shape)
+            fitted = []
+            for i, image in enumerate(images):
+                try:
+                    fitted.append(fit_table_plane(np.nan_to_num(image, nan=0.0), camera,
+                                                  None if masks is None else masks[i]))
+                except TableFitError as err:
+                    raise TableFitError(f"image {i}: {err}; or give the table: table='nominal' (the top of the "
+                                        "table at z = 0 of the camera's frame) or table=(nx, ny, nz, d)") from err
+            return np.stack(fitted)
+        planes = np.asarray(table, dtype=np.float64)
+        planes = np.tile(planes, (len(images), 1)) if planes.shape == (4,) else planes
+        if planes.shape != (len(images), 4) or not np.isfinite(planes).all():
+            raise ValueError(f"a table plane must be (4,) or ({len(images)}, 4) finite (nx, ny, nz, d), got shape "
+                             f"{np.shape(table)}")
+        norms = np.linalg.norm(planes[:, :3], axis=1)
+        if not np.allclose(norms, 1.0, atol=1e-3):
+            raise ValueError(f"a table plane's normal (nx, ny, nz) must be a unit vector, got lengths {norms}")
+        if ((planes[:, :3] @ np.asarray(camera.position) - planes[:, 3]) <= 0).any():
+            raise ValueError("the camera is not above the table plane: the normal must point towards the camera "
+                             "(fit_table_plane returns it so)")
+        return planes
+
+    def _camera_for_table(self, camera: CameraModel | None) -> CameraModel:
+        """The camera whose depth is read in a table's frame (checks that this checkpoint can)."""
+        if self.config.framing != "cloth":
+            raise ValueError("this checkpoint reads depth from its training camera only (framing 'camera'), so not in "
+                             "a table's frame: use table='nominal', or a checkpoint trained with framing 'cloth'")
+        camera = camera or self.camera
+        if camera is None:
+            raise ValueError("this checkpoint records no training camera: pass the camera the depth comes from "
+                             "(camera=) to read it in the table's frame")
+        return camera
+
+    def _cameras(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None, table: TableSpec
+                 ) -> list[CameraModel]:
+        """The camera each image is read with in the table's frame (``table`` other than ``"nominal"``)."""
+        camera = self._camera_for_table(camera)
+        return [camera_in_table_frame(camera, plane) for plane in self.table_planes(depth, camera, table)]
+
+    def predict(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None, *,
+                table: TableSpec = "nominal") -> np.ndarray | torch.Tensor:
         """Estimate the cloth's vertices.
 
         Args:
@@ -168,35 +242,68 @@ class ClothStateEstimator:
             camera: the camera ``depth`` comes from, when it is not the training camera (intrinsics, pose,
                 image size): only for checkpoints trained with framing ``"cloth"``, which read a metric
                 window on the cloth from any camera that sees it at a density like the training camera's.
+            table: where the table is. ``"nominal"``: the plane z = 0 of the frame the camera's pose is given
+                in. ``"fit"``: fitted to each image's own pixels (`clothlift.core.table.fit_table_plane`), for a
+                rig that knows its table only roughly (a few millimetres off doubles the error). A plane
+                ``(4,)`` or ``(B, 4)`` ``(nx, ny, nz, d)`` (points with n . x = d, unit n towards the camera) in
+                the camera's frame. Other than ``"nominal"``, the depth is read with the camera expressed in the
+                table's frame (tilted as much as camera and table are to each other: the window back-projects
+                every pixel), and only framing ``"cloth"`` checkpoints take it. `table_planes` gives the planes.
 
         Returns:
-            ``(B, V, 3)`` float32 world-frame vertex positions in metres, row-major grid order (``B = 1``
-            for a single image): a numpy array for numpy input, a tensor on the model's device otherwise.
+            ``(B, V, 3)`` float32 vertex positions in metres, row-major grid order (``B = 1`` for a single
+            image), in the table's frame (the table top at z = 0; with ``"nominal"`` the camera's world frame):
+            a numpy array for numpy input, a tensor on the model's device otherwise.
 
         Raises:
             ValueError: the wrong dtype or shape, negative depth, fewer than half the pixels valid, or values
                 that cannot come from the checkpoint's camera (millimetres, a camera far higher or lower than
-                in training): the message says what is expected (`estimator.inference.depth_input`).
+                in training): the message says what is expected (`estimator.inference.depth_input`); a table
+                other than ``"nominal"`` for a framing ``"camera"`` checkpoint, or a bad plane.
+            TableFitError: ``table="fit"`` where an image shows too little table (a `ValueError`): show more of
+                the table around the cloth, or pass ``table="nominal"`` or the plane.
         """
         x, projection = self._as_batch(depth, camera)
+        cameras = None if _is_nominal(table) else self._cameras(depth, camera, table)
         with torch.inference_mode():
-            out = self.model(x, projection=projection)
+            if cameras is None:
+                out = self.model(x, projection=projection)
+            else:  # one camera an image
+                out = torch.cat([self.model(x[i:i + 1], projection=self._projection(c))
+                                 for i, c in enumerate(cameras)])
         return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
 
-    def predict_refined(self, depth: np.ndarray, config: RefineConfig | None = None) -> np.ndarray:
-        """`predict`, then fit each mesh to its depth image (`estimator.inference.refine.refine_to_depth`, with the
-        camera the checkpoint was trained on): ``(H, W)`` or ``(B, H, W)`` float32 metres -> ``(B, V, 3)`` float32
-        metres. It moves the shipped GAT's meshes onto the surface the camera sees, with little change to their
-        vertex error, and is slow enough to be an offline tool (``docs/results.md``, "Test-time refinement",
-        measures both)."""
-        camera = self.camera
+    def _projection(self, camera: CameraModel | None) -> torch.Tensor | None:
+        """``camera``'s ``(3, 4)`` normalised projection on the model's device (None for None)."""
         if camera is None:
+            return None
+        return torch.tensor(camera.normalized_projection(), dtype=torch.float32, device=self.device)
+
+    def predict_refined(self, depth: np.ndarray, config: RefineConfig | None = None, *,
+                        camera: CameraModel | None = None, table: TableSpec = "nominal") -> np.ndarray:
+        """`predict`, then fit each mesh to its depth image (`estimator.inference.refine.refine_to_depth`, with the
+        camera the depth was read with): ``(H, W)`` or ``(B, H, W)`` float32 metres -> ``(B, V, 3)`` float32
+        metres, in the frame `predict` gives for ``camera`` and ``table``. It moves the shipped GAT's meshes onto the
+        surface the camera sees, with little change to their vertex error, and is slow enough to be an offline
+        tool (``docs/results.md``, "Test-time refinement", measures both)."""
+        if camera is None and self.camera is None:
             raise ValueError("this checkpoint records no training camera, which refinement needs to back-project "
-                             "the depth; use a checkpoint written by `clothlift train` on generated data")
-        batch, _ = self._as_batch(depth)
-        with torch.inference_mode():
-            predicted = self.model(batch).cpu().numpy()
-        return refine_to_depth(predicted, batch.cpu().numpy(), camera, self.model.template, config)
+                             "the depth; use a checkpoint written by `clothlift train` on generated data, or pass "
+                             "camera=")
+        batch, projection = self._as_batch(depth, camera)
+        images = batch.cpu().numpy()
+        if _is_nominal(table):
+            with torch.inference_mode():
+                predicted = self.model(batch, projection=projection).cpu().numpy()
+            used = camera or self.camera
+            assert used is not None
+            return refine_to_depth(predicted, images, used, self.model.template, config)
+        out = []
+        for i, seen_by in enumerate(self._cameras(depth, camera, table)):
+            with torch.inference_mode():
+                predicted = self.model(batch[i:i + 1], projection=self._projection(seen_by)).cpu().numpy()
+            out.append(refine_to_depth(predicted, images[i:i + 1], seen_by, self.model.template, config))
+        return np.concatenate(out)
 
     def predict_steps(self, depth: np.ndarray | torch.Tensor) -> np.ndarray:
         """``(L + 1, B, V, 3)`` float32 metres: the mesh decoded after the encoder and each message-passing update
