@@ -1,7 +1,7 @@
 """``clothlift``: generate and inspect cloth data, train and evaluate the estimator, run the tasks, benchmark,
 demo.
 
-One module a group of subcommands (`data`, `train`, `tasks`), their shared plumbing in `common`. Every
+One module a group of subcommands (`data`, `train`, `tasks`, `predict`), their shared plumbing in `common`. Every
 handler imports its heavy modules (MuJoCo, torch) lazily, so ``clothlift --help`` is fast. Expected errors (a
 missing or corrupt dataset or checkpoint, a bad argument) print one ``clothlift: error: ...`` line and exit with
 status 2; ``--debug`` (or ``CLOTHLIFT_DEBUG=1``) shows their traceback (`clothlift.cli.common.run_command`).
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import argparse
 
-from clothlift.cli import data, tasks, train
+from clothlift.cli import data, predict, tasks, train
 from clothlift.cli.common import HelpFormatter, add_debug_option, run_command
 
 
@@ -24,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     data.add_subcommands(sub)
     train.add_subcommands(sub)
     tasks.add_subcommands(sub)
+    predict.add_subcommands(sub)
     for command in sub.choices.values():  # every subcommand: defaults in its help, --debug after it too
         command.formatter_class = HelpFormatter
         add_debug_option(command)
