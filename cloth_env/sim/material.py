@@ -20,11 +20,10 @@ from typing import Any
 import numpy as np
 
 from cloth_env.sim.config import ClothConfig
+from clothlift.core.grid import SIDE_RANGE
 
 REFERENCE_SIDE = 0.5
 """Side (m) of the default cloth, for which every task and generator length is given."""
-SIDE_RANGE = (0.25, 0.6)
-"""The cloth sides (m) the estimator's template and the tasks support."""
 MATERIAL_KEYS = ("bending", "mass", "table_friction", "self_friction", "damping", "radius")
 """The per-sample material record of a dataset (`material_record`): D (N m), mass (kg), frictions, vertex
 damping (N s/m), contact radius (m)."""

@@ -14,6 +14,9 @@ from __future__ import annotations
 
 import numpy as np
 
+SIDE_RANGE = (0.25, 0.6)
+"""The cloth sides (m) the 21x21 template, the simulator's tasks and the estimator support: square cloths."""
+
 
 def grid_faces(grid_n: int) -> np.ndarray:
     """Triangles of a ``grid_n x grid_n`` grid, two per cell, counter-clockwise seen from +z.

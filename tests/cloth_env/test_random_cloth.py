@@ -9,8 +9,8 @@ import pytest
 import cloth_env  # noqa: F401  (registers the tasks)
 from cloth_env.data.generator import GeneratorConfig
 from cloth_env.envs.start_states import StartStateSource
-from cloth_env.sim.material import SIDE_RANGE, MaterialRanges
 from cloth_env.sim.config import CameraConfig, ClothConfig, SceneConfig
+from cloth_env.sim.material import SIDE_RANGE, MaterialRanges
 from cloth_env.sim.simulator import ClothSim
 
 SMALL_SCENE = SceneConfig(cloth=ClothConfig(grid_n=9), camera=CameraConfig(width=32, height=32))
