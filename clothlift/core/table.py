@@ -2,9 +2,10 @@
 
 A real rig knows its table to a few millimetres at best; the depth image shows it to better than that. The
 table is the largest plane in the view: `fit_table_plane` finds it by RANSAC over the back-projected pixels
-(seeded, so a fit is reproducible) and refines it by least squares on its inliers. The plane comes in the
-frame of the camera it was read with, as ``(nx, ny, nz, d)`` (points with n . x = d, n the unit normal
-towards the camera), the form `clothlift.core.camera.to_table_frame` takes.
+(seeded, so a fit is reproducible; candidates scored on up to `SCORED_POINTS` pixels) and refines it by
+least squares on its inliers. The plane comes in the frame of the camera it was read with, as
+``(nx, ny, nz, d)`` (points with n . x = d, n the unit normal towards the camera), the form
+`clothlift.core.camera.to_table_frame` takes.
 """
 
 from __future__ import annotations
@@ -15,6 +16,10 @@ from clothlift.core.camera import CameraModel, table_frame
 
 MIN_TABLE_PIXELS = 200
 """Fewer table pixels than this cannot place the plane: `fit_table_plane` raises."""
+
+
+SCORED_POINTS = 4096
+"""Pixels (drawn once, seeded) on which RANSAC counts each candidate plane's inliers."""
 
 
 class TableFitError(ValueError):
@@ -43,29 +48,38 @@ def fit_table_plane(depth: np.ndarray, camera: CameraModel, mask: np.ndarray | N
         raise TableFitError(f"only {len(points)} valid pixels to fit the table plane to (need {MIN_TABLE_PIXELS}): "
                             "show more of the table around the cloth, or pass the table plane yourself")
     rng = np.random.default_rng(seed)
-    best, best_count = None, 0
-    for _ in range(iterations):
-        a, b, c = points[rng.choice(len(points), 3, replace=False)]
-        normal = np.cross(b - a, c - a)
-        norm = np.linalg.norm(normal)
-        if norm < 1e-9:
-            continue
-        normal /= norm
-        count = int((np.abs((points - a) @ normal) < inlier).sum())
-        if count > best_count:
-            best, best_count = (normal, float(normal @ a)), count
-    if best is None or best_count < MIN_TABLE_PIXELS:
+    a, b, c = (points[k] for k in rng.integers(0, len(points), (3, iterations)))  # (iterations, 3) each
+    normals = np.cross(b - a, c - a)
+    norms = np.linalg.norm(normals, axis=1)
+    keep = norms > 1e-9
+    normals, a = normals[keep] / norms[keep, None], a[keep]
+    scored = points[rng.choice(len(points), min(len(points), SCORED_POINTS), replace=False)]
+    counts = (np.abs(_dot(scored[:, None], normals) - (a * normals).sum(1)) < inlier).sum(0)  # each draw's inliers
+    best = None
+    if len(counts):
+        normal = normals[int(np.argmax(counts))]
+        offset = float(normal @ a[int(np.argmax(counts))])
+        if int((np.abs(_dot(points, normal) - offset) < inlier).sum()) >= MIN_TABLE_PIXELS:
+            best = (normal, offset)
+    if best is None:
         raise TableFitError(f"no plane holds {MIN_TABLE_PIXELS} pixels within {inlier * 1000:.0f} mm: is the table "
                             "in view?")
     normal, offset = best
     for _ in range(2):  # least squares on the inliers, twice
-        on = points[np.abs(points @ normal - offset) < inlier]
+        on = points[np.abs(_dot(points, normal) - offset) < inlier]
         centre = on.mean(axis=0)
-        normal = np.linalg.svd(on - centre, full_matrices=False)[2][-1]
+        spread = np.einsum("pi,pj->ij", on - centre, on - centre)
+        normal = np.linalg.eigh(spread)[1][:, 0]  # the direction of least spread
         offset = float(normal @ centre)
     if normal @ (np.asarray(camera.position) - centre) < 0:  # the normal points towards the camera
         normal, offset = -normal, -offset
     return np.array([*normal, offset])
+
+
+def _dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``(x * y).sum(-1)`` over the last axis of 3 with elementwise arithmetic (no BLAS call, whose threads
+    would keep spinning against torch's after every fit)."""
+    return x[..., 0] * y[..., 0] + x[..., 1] * y[..., 1] + x[..., 2] * y[..., 2]
 
 
 def camera_in_table_frame(camera: CameraModel, plane: np.ndarray) -> CameraModel:
