@@ -94,7 +94,7 @@ def _bad_inputs(root, tmp):
             "camera fields": ({"--camera": tmp / "no_fx.json"}, "'fx'"),
             "camera json": ({"--camera": tmp / "bad.json"}, "not JSON"),
             "camera size": ({"--camera": tmp / "small.json"}, "64x64"),
-            "cloth side": ({"--cloth-side": "0.3"}, "0.5 m cloth"),
+            "cloth side": ({"--cloth-side": "0.7"}, "outside 0.25 to 0.6 m"),
             "mesh suffix": ({"--out": tmp / "mesh.txt"}, ".npz or .obj")}
 
 

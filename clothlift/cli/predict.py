@@ -189,6 +189,7 @@ def _predict(args: argparse.Namespace) -> int:
     from clothlift.core.grid import grid_faces
     from clothlift.core.table import TableFitError, camera_in_table_frame, fit_table_plane
     from estimator.evaluation.metrics import rasterize, silhouette_errors
+    from estimator.inference.sizes import size_factor
     from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, ClothStateEstimator
 
     est = ClothStateEstimator.from_checkpoint(args.checkpoint or DEFAULT_CHECKPOINT)
@@ -206,7 +207,7 @@ def _predict(args: argparse.Namespace) -> int:
     if args.show is not None and Path(args.show).suffix.lower() != ".png":
         raise ValueError(f"--show {args.show}: the picture must be a .png")
     if args.cloth_side is not None:
-        est.check_fits(cloth_side=args.cloth_side, target=f"--cloth-side {args.cloth_side:g}")
+        size_factor(args.cloth_side, est.config.cloth_side)  # a side out of range: one line before any reading
     depth = read_depth(Path(args.depth))
     camera = read_camera(Path(args.camera))
     if depth.shape != camera.image_size:
@@ -233,9 +234,9 @@ def _predict(args: argparse.Namespace) -> int:
         depth = np.where(~cloth & (heights > ABOVE), np.float32(0.0), depth)
     if args.table == "nominal":  # the training camera itself also suits a checkpoint of framing "camera"
         same = est.camera is not None and not est.camera.same_view(camera)
-        vertices = np.asarray(est.predict(depth, None if same else camera))[0]
+        vertices = np.asarray(est.predict(depth, None if same else camera, cloth_side=args.cloth_side))[0]
     else:
-        vertices = np.asarray(est.predict(depth, camera, table=plane))[0]
+        vertices = np.asarray(est.predict(depth, camera, table=plane, cloth_side=args.cloth_side))[0]
     faces = grid_faces(est.grid_n)
     silhouette = float(silhouette_errors(vertices[None], depth[None], [camera], plane[None], above=ABOVE)[0])
     observed = valid & (depth > 0) & (heights > ABOVE)
@@ -271,7 +272,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--camera", metavar="CAMERA.json",
                    help="intrinsics and pose (CameraModel.to_dict JSON); needed with DEPTH [default: none]")
     p.add_argument("--cloth-side", type=float, metavar="S", default=None,
-                   help="the cloth's side (m); must be the checkpoint's [default: the checkpoint's]")
+                   help="the square cloth's side (m), 0.25 to 0.6 [default: the checkpoint's, 0.5]")
     p.add_argument("--mask", metavar="MASK", default=None,
                    help="PNG or .npy of the cloth's region (nonzero: cloth), for clutter [default: none]")
     p.add_argument("--table", choices=("fit", "nominal"), default="fit",

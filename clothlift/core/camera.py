@@ -150,7 +150,8 @@ class CameraModel:
         factor = float(factor)
         if not factor > 0:
             raise ValueError(f"scale factor must be positive, got {factor}")
-        return replace(self, position=tuple(factor * v for v in self.position), znear=self.znear * factor,
+        x, y, z = self.position
+        return replace(self, position=(factor * x, factor * y, factor * z), znear=self.znear * factor,
                        zfar=self.zfar * factor)
 
     def camera_frame(self, points: np.ndarray) -> np.ndarray:

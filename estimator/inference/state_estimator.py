@@ -15,6 +15,7 @@ from clothlift.core.grid import canonical_labels
 from clothlift.core.table import TableFitError, camera_in_table_frame, fit_table_plane
 from estimator.inference.depth_input import check_depth, fill_missing
 from estimator.inference.refine import RefineConfig, refine_to_depth
+from estimator.inference.sizes import size_factor
 from estimator.network.checkpoint import CANONICAL, check_fits, checkpoint_paths, label_convention, load_checkpoint
 from estimator.network.config import ModelConfig
 from estimator.network.model import EstimatorModel
@@ -232,7 +233,7 @@ class ClothStateEstimator:
         return [camera_in_table_frame(camera, plane) for plane in self.table_planes(depth, camera, table)]
 
     def predict(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None, *,
-                table: TableSpec = "nominal") -> np.ndarray | torch.Tensor:
+                table: TableSpec = "nominal", cloth_side: float | None = None) -> np.ndarray | torch.Tensor:
         """Estimate the cloth's vertices.
 
         Args:
@@ -249,6 +250,9 @@ class ClothStateEstimator:
                 the camera's frame. Other than ``"nominal"``, the depth is read with the camera expressed in the
                 table's frame (tilted as much as camera and table are to each other: the window back-projects
                 every pixel), and only framing ``"cloth"`` checkpoints take it. `table_planes` gives the planes.
+            cloth_side: the square cloth's side (m, `clothlift.core.grid.SIDE_RANGE`); None: the checkpoint's. A
+                cloth of another side is read as the checkpoint's in a world scaled by their ratio
+                (`estimator.inference.sizes`; framing ``"cloth"`` checkpoints only).
 
         Returns:
             ``(B, V, 3)`` float32 vertex positions in metres, row-major grid order (``B = 1`` for a single
@@ -263,6 +267,16 @@ class ClothStateEstimator:
             TableFitError: ``table="fit"`` where an image shows too little table (a `ValueError`): show more of
                 the table around the cloth, or pass ``table="nominal"`` or the plane.
         """
+        if cloth_side is not None and abs(float(cloth_side) - self.config.cloth_side) > 1e-6:
+            factor = size_factor(cloth_side, self.config.cloth_side)
+            view = camera or self.camera
+            if view is None or self.config.framing != "cloth":
+                raise ValueError(f"a {float(cloth_side):g} m cloth needs a checkpoint with framing 'cloth' that "
+                                 "records its camera (or camera=); this one reads its training cloth only")
+            if not isinstance(table, str):  # the plane n . x = d in the scaled world: n . x = factor d
+                table = np.asarray(table, dtype=np.float64) * np.array([1.0, 1.0, 1.0, factor])
+            out = self.predict(depth * factor, view.scaled(factor), table=table)
+            return out / factor
         x, projection = self._as_batch(depth, camera)
         cameras = None if _is_nominal(table) else self._cameras(depth, camera, table)
         with torch.inference_mode():
