@@ -73,9 +73,12 @@ class EstimatorAdapter:
                                                                        image_size=self.image_size)
         return self._estimator
 
-    def predict(self, depth: np.ndarray) -> np.ndarray:
-        """``(H, W)`` float32 metres -> ``(V, 3)`` float32 metres (world frame, row-major grid order)."""
-        return np.asarray(self.estimator.predict(np.ascontiguousarray(depth, dtype=np.float32))[0])
+    def predict(self, depth: np.ndarray, cloth_side: float | None = None) -> np.ndarray:
+        """``(H, W)`` float32 metres -> ``(V, 3)`` float32 metres (world frame, row-major grid order), for a
+        cloth of ``cloth_side`` (m; None: the environment's at construction)."""
+        side = self.cloth_side if cloth_side is None else cloth_side
+        depth = np.ascontiguousarray(depth, dtype=np.float32)
+        return np.asarray(self.estimator.predict(depth, cloth_side=side)[0])
 
     def __repr__(self) -> str:
         return f"EstimatorAdapter({self.weights}, loaded={self._estimator is not None})"

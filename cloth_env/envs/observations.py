@@ -96,7 +96,7 @@ class MeshEstimated(_Mesh):
     def observe(self, env: Any) -> np.ndarray:
         depth = env.observed_depth()
         with env.timer("estimate"):
-            mesh = env.estimator.predict(depth)
+            mesh = env.estimator.predict(depth, env.sim.cloth.side)
         return np.clip(mesh, POSITION_LOW, POSITION_HIGH)
 
 

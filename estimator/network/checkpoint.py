@@ -30,6 +30,7 @@ from safetensors.torch import load_file, save_file
 
 from clothlift.core.camera import CameraModel
 from clothlift.core.files import file_sha256, read_versioned_json, write_json_atomic
+from clothlift.core.grid import SIDE_RANGE
 from estimator.network.archs import with_arch_key
 from estimator.network.config import ModelConfig
 from estimator.network.model import EstimatorModel, build_model, count_parameters
@@ -107,9 +108,11 @@ def check_compatible(config: ModelConfig, *, grid_n: int | None = None,
         h, w = config.image_size
         problems.append(f"{source} takes {h}x{w} depth images but {target} has "
                         f"{image_size[0]}x{image_size[1]}")
-    if cloth_side is not None and not math.isclose(cloth_side, config.cloth_side, abs_tol=1e-6):
+    any_side = config.framing == "cloth" and cloth_side is not None and SIDE_RANGE[0] <= cloth_side <= SIDE_RANGE[1]
+    if cloth_side is not None and not any_side and not math.isclose(cloth_side, config.cloth_side, abs_tol=1e-6):
         problems.append(f"{source} was trained on a {config.cloth_side} m cloth but {target} has a "
-                        f"{cloth_side} m cloth")
+                        f"{cloth_side} m cloth (framing 'cloth' checkpoints read sides of {SIDE_RANGE[0]:g} to "
+                        f"{SIDE_RANGE[1]:g} m)")
     if cloth_z0 is not None and not math.isclose(cloth_z0, config.cloth_z0, abs_tol=1e-6):
         problems.append(f"{source} has its flat template at z0={config.cloth_z0} m (cloth radius) but "
                         f"{target} has {cloth_z0} m")

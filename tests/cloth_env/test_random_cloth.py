@@ -75,3 +75,12 @@ def test_start_states_of_another_cloth_are_refused(env_files):
         gym.make("ClothLift-v0", obs_mode="mesh_true", cloth_side=0.3, start_states="eval")
     with pytest.raises(ValueError, match="draws a cloth for each start state"):
         make(start_states=env_files["start_states"])
+
+
+def test_the_shipped_estimator_reads_a_smaller_cloth_at_its_size():
+    env = gym.make("ClothFlatten-v0", obs_mode="mesh_estimated", cloth_side=0.3, start_states="flat")
+    obs, _ = env.reset(seed=0)
+    mesh = env.unwrapped.layout.split(obs)["mesh"]
+    truth = env.unwrapped.sim.vertices()
+    assert np.ptp(mesh[:, 0]) == pytest.approx(np.ptp(truth[:, 0]), abs=0.04)  # 0.3 m, not the template's 0.5
+    env.close()
