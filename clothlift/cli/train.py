@@ -74,14 +74,15 @@ def _evaluate(args: argparse.Namespace) -> int:
     from estimator.inference.refine import RefineConfig
 
     result = evaluate(args.checkpoint, args.data, args.split, seed=args.seed, max_samples=args.max_samples,
-                      batch_size=args.batch_size, device=args.device,
+                      batch_size=args.batch_size, device=args.device, table=args.table,
                       refine=RefineConfig(steps=args.refine_steps) if args.refine_steps else None)
     if args.figures:
         result["figures"] = [str(p) for p in write_figures(args.checkpoint, args.data, args.figures, args.split,
                                                            args.baseline, seed=args.seed)]
     if args.baseline:
         result["baseline"] = evaluate(args.baseline, args.data, args.split, seed=args.seed,
-                                      max_samples=args.max_samples, batch_size=args.batch_size, device=args.device)
+                                      max_samples=args.max_samples, batch_size=args.batch_size, device=args.device,
+                                      table=args.table)
     if args.json:
         json.dump(result, sys.stdout, indent=1)
         print()
@@ -173,5 +174,12 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--refine-steps", type=int, default=0, metavar="N",
                    help="also score the predictions fitted to their depth images in N Adam steps "
                         "(estimator.inference.refine; 150 is the usual fit, 0: off)")
+    p.add_argument("--table", choices=("nominal", "fit"), default="nominal",
+                   help="where the table is. Each sample is read with its recorded camera and cloth side where "
+                        "they differ from the checkpoint's. 'nominal': the table top at z = 0 of the rig's frame (the "
+                        "frame of the camera's pose); a recorded true table plane is not used to predict, only to "
+                        "move the labels into the rig's frame, where the prediction is scored. 'fit': the plane "
+                        "fitted to each depth image (framing 'cloth' checkpoints), prediction and labels both in "
+                        "the table's frame")
     p.set_defaults(func=_evaluate)
 

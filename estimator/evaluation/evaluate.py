@@ -1,26 +1,47 @@
 """Evaluation: ``l1``, ``mve_cm``, ``mve_sym_cm`` and ``p2s_cm`` on a split, clean and under occlusion.
 
+Each sample is read as it was recorded (`load_views`): with its own camera where it records one that is not the
+checkpoint's training camera, with its cloth side where that is not the checkpoint's, and on a table chosen by
+``table`` (`TABLE_MODES`):
+
+- ``"nominal"``: the rig's assumption, the table top at z = 0 of the frame the camera's pose is given in; the
+  table plane a view records is not used for the prediction. The prediction is in that (the rig's) frame and is
+  scored against the labels moved into the rig's frame with the recorded true plane
+  (`clothlift.core.camera.table_frame`), so a table that is not at z = 0 costs what it costs a real rig. Samples
+  over the flat table ``(0, 0, 1, 0)`` (every generated sample, format-1 data) are scored as they are stored.
+- ``"fit"``: the plane fitted to each image (`ClothStateEstimator.table_planes`, camera expressed in the fitted
+  table's frame); the prediction is in the fitted table's frame and is scored against the stored labels, which
+  are in the true table's frame. An image where the fit fails is read on the nominal table (``table_fit``
+  counts them).
+
+Samples with the training camera, the checkpoint's side and the nominal table are predicted in batches by
+`predict_batched` exactly as before; the others by `ClothStateEstimator.predict` in groups that share camera and
+side (one model call an image where the table is fitted).
+
 Occlusion covers 10, 25 and 40% of each image's cloth area (`estimator.dataset.occlusion`) with one occluder of
 each shape in `SHAPES`: a rectangle or a non-rectangular blob, erased and filled like training cutout (the
 model's depth mean), or an arm reaching in from the image border, a nearer surface the camera sees. Masks are
 repeatable: the same ``seed`` occludes the same pixels for every checkpoint, so models are compared on
-identical inputs.
+identical inputs. The occluders find the cloth as a top-down camera sees it (nearer than the table's depth), so
+on tilted views their fractions are approximate.
 """
 
 from __future__ import annotations
 
 import os
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from clothlift.core.camera import CameraModel, visible_vertices
+from clothlift.core.camera import FLAT_TABLE, CameraModel, table_frame, to_table_frame, visible_vertices
 from clothlift.core.storage import camera_of, open_dataset
+from clothlift.core.table import TableFitError, camera_in_table_frame
 from estimator.dataset.occlusion import SHAPES, drop_pixels, occlude
 from estimator.evaluation.metrics import edge_strain, per_vertex_error_sym, silhouette_errors, summary
 from estimator.inference.refine import RefineConfig, refine_to_depth
-from estimator.inference.state_estimator import ClothStateEstimator, predict_batched
+from estimator.inference.state_estimator import TABLE_MODES, ClothStateEstimator, predict_batched
 
 LEVELS = (0.0, 0.10, 0.25, 0.40)
 MISSING_SHARES = (0.03, 0.10)
@@ -67,16 +88,128 @@ def load_views(data_dir: str | os.PathLike, split: str, max_samples: int | None 
     return np.array([s.cloth_side for s in samples], dtype=np.float64), cameras, planes
 
 
+@dataclass(frozen=True)
+class Views:
+    """How the samples of a split were recorded, as `ClothStateEstimator.predict` reads them."""
+
+    sides: np.ndarray
+    """``(N,)`` float64 cloth side of each sample (m)."""
+    cameras: list[CameraModel | None]
+    """Each sample's camera as the rig knows it, pose in the rig's frame (None: none recorded)."""
+    planes: np.ndarray
+    """``(N, 4)`` float64 the true table plane ``(nx, ny, nz, d)`` in the rig's frame."""
+
+    def flat(self) -> np.ndarray:
+        """``(N,)`` bool: the samples whose table is exactly ``(0, 0, 1, 0)`` (the rig's frame is the table's)."""
+        return np.all(self.planes == np.asarray(FLAT_TABLE), axis=1)
+
+
+def rig_frame(points: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """Points ``(N, V, 3)`` (m) of each sample's table frame in the rig's frame, where its table is
+    ``planes[i]`` ``(N, 4)`` (inverse of `clothlift.core.camera.to_table_frame`); samples on the flat table are
+    returned unchanged. Same dtype as ``points``."""
+    out = np.array(points, copy=True)
+    for i in np.flatnonzero(~np.all(planes == np.asarray(FLAT_TABLE), axis=1)):
+        rotation, translation = table_frame(planes[i])
+        out[i] = (np.asarray(points[i], dtype=np.float64) @ rotation.T + translation).astype(out.dtype)
+    return out
+
+
+def table_frames(points: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """Points ``(N, V, 3)`` (m) of the rig's frame in each sample's table frame (`to_table_frame` of
+    ``planes[i]``); samples on the flat table are returned unchanged. Same dtype as ``points``."""
+    out = np.array(points, copy=True)
+    for i in np.flatnonzero(~np.all(planes == np.asarray(FLAT_TABLE), axis=1)):
+        out[i] = to_table_frame(points[i], planes[i]).astype(out.dtype)
+    return out
+
+
+def own_camera(est: ClothStateEstimator, camera: CameraModel | None) -> CameraModel | None:
+    """``camera`` where it sees the scene differently from the checkpoint's training camera, else None (also
+    when either is None: the sample is read as the training camera sees it)."""
+    if camera is None or est.camera is None or not est.camera.same_view(camera):
+        return None
+    return camera
+
+
+def _groups(est: ClothStateEstimator, views: Views) -> list[tuple[CameraModel | None, float | None, np.ndarray]]:
+    """``(camera or None, side or None, indices)`` of the samples that share their camera and side (None: the
+    checkpoint's), in order of first appearance."""
+    groups: dict[tuple[bytes, float], tuple[CameraModel | None, float | None, list[int]]] = {}
+    for i, (camera, side) in enumerate(zip(views.cameras, views.sides, strict=True)):
+        cam = own_camera(est, camera)
+        own_side = None if abs(float(side) - est.config.cloth_side) <= 1e-6 else float(side)
+        key = (b"" if cam is None else cam.pack().tobytes(), -1.0 if own_side is None else own_side)
+        groups.setdefault(key, (cam, own_side, []))[2].append(i)
+    return [(cam, side, np.asarray(indices)) for cam, side, indices in groups.values()]
+
+
+def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, table: str = "nominal",
+                  batch_size: int = 64, device: str = "cpu") -> tuple[np.ndarray, np.ndarray | None, int]:
+    """Predict every sample as it was recorded.
+
+    Args:
+        est: the estimator (on ``device``).
+        depth: ``(N, H, W)`` float32 metres, each image from its sample's camera.
+        views: each sample's camera, side and true table (`load_views`).
+        table: ``"nominal"`` (the table at z = 0 of the rig's frame) or ``"fit"`` (fitted to each image).
+        batch_size: images a model call.
+        device: torch device of `predict_batched`.
+
+    Returns:
+        ``(pred, planes, failures)``: ``(N, V, 3)`` float32 metres, in the rig's frame (``"nominal"``) or each
+        image's fitted table frame (``"fit"``); the fitted planes ``(N, 4)`` in the rig's frame (None with
+        ``"nominal"``); the number of images whose fit failed (read on the nominal table, plane ``(0, 0, 1, 0)``).
+    """
+    if table not in TABLE_MODES:
+        raise ValueError(f"table must be one of {TABLE_MODES}, got {table!r}")
+    pred = np.empty((len(depth), est.grid_n ** 2, 3), dtype=np.float32)
+    planes = np.tile(np.asarray(FLAT_TABLE, dtype=np.float64), (len(depth), 1)) if table == "fit" else None
+    failures = 0
+    for camera, side, indices in _groups(est, views):
+        if table == "nominal" and camera is None and side is None:
+            pred[indices] = predict_batched(est.model, depth[indices], batch_size, device)
+            continue
+        if planes is not None:
+            for i in indices:
+                try:
+                    planes[i] = est.table_planes(depth[i], camera, "fit")[0]
+                except TableFitError:
+                    failures += 1
+        for start in range(0, len(indices), batch_size):
+            chunk = indices[start:start + batch_size]
+            spec: str | np.ndarray = "nominal" if planes is None else planes[chunk]
+            pred[chunk] = np.asarray(est.predict(depth[chunk], camera, table=spec, cloth_side=side))
+    return pred, planes, failures
+
+
+def scored_labels(vertices: np.ndarray, views: Views, table: str) -> np.ndarray:
+    """The labels ``(N, V, 3)`` (m) in the frame `predict_views` predicts in: the rig's frame for ``"nominal"``
+    (`rig_frame` of the true planes), the stored table frame for ``"fit"``."""
+    return rig_frame(vertices, views.planes) if table == "nominal" else vertices
+
+
+def in_true_table_frame(pred: np.ndarray, views: Views, fitted: np.ndarray | None) -> np.ndarray:
+    """Predictions of `predict_views` ``(N, V, 3)`` (m) moved into each sample's true table frame: from the
+    rig's frame (``fitted`` None) or from the fitted table's frame (``fitted`` ``(N, 4)``, rig's frame)."""
+    rig = pred if fitted is None else rig_frame(pred, fitted)
+    return table_frames(rig, views.planes)
+
+
 def open_for_data(checkpoint: str | os.PathLike, manifest: dict[str, Any], depth: np.ndarray,
                   data_dir: str | os.PathLike) -> ClothStateEstimator:
-    """Load a checkpoint and check it against a dataset (template size, cloth size, image size)."""
+    """Load a checkpoint and check it against a dataset (template size, cloth size; image size and camera for
+    framing ``"camera"`` checkpoints, which read their training camera only)."""
     est = ClothStateEstimator.from_checkpoint(checkpoint)
-    est.check_fits(grid_n=int(manifest["grid_n"]), image_size=tuple(depth.shape[1:]),
-                   cloth_side=manifest.get("cloth_side"), camera=camera_of(manifest), target=f"dataset {data_dir}")
+    any_camera = est.config.framing == "cloth"  # each sample's camera is passed to predict
+    est.check_fits(grid_n=int(manifest["grid_n"]), image_size=None if any_camera else tuple(depth.shape[1:]),
+                   cloth_side=manifest.get("cloth_side"), camera=None if any_camera else camera_of(manifest),
+                   target=f"dataset {data_dir}")
     return est
 
 
-def visibility_errors(pred: np.ndarray, vertices: np.ndarray, depth: np.ndarray, manifest: dict[str, Any]
+def visibility_errors(pred: np.ndarray, vertices: np.ndarray, depth: np.ndarray, manifest: dict[str, Any],
+                      cameras: list[CameraModel] | None = None, scored: np.ndarray | None = None
                       ) -> dict[str, float] | None:
     """``mve_sym`` split into the vertices the camera sees and those hidden under other layers.
 
@@ -84,16 +217,25 @@ def visibility_errors(pred: np.ndarray, vertices: np.ndarray, depth: np.ndarray,
         pred, vertices: ``(N, V, 3)`` predicted and true positions (m).
         depth: ``(N, H, W)`` the depth images (m) the truth was rendered to.
         manifest: the dataset manifest (its ``camera`` and ``cloth_radius``).
+        cameras: each sample's camera in the frame of ``vertices`` (the true table's); None: the manifest's.
+        scored: ``(N, V, 3)`` the labels ``pred`` is scored against where they are in another frame than
+            ``vertices`` (m); None: ``vertices``.
 
     Returns:
         ``{"visible_fraction", "mve_sym_visible_cm", "mve_sym_hidden_cm"}``, or None when the manifest has
         no camera or cloth radius.
     """
     camera, radius = camera_of(manifest), manifest.get("cloth_radius")
-    if camera is None or radius is None:
+    if (camera is None and cameras is None) or radius is None:
         return None
-    visible = visible_vertices(vertices, depth, camera, tolerance=2 * float(radius))
-    error = per_vertex_error_sym(pred, vertices) * 100
+    tolerance = 2 * float(radius)
+    if cameras is None:
+        assert camera is not None
+        visible = visible_vertices(vertices, depth, camera, tolerance=tolerance)
+    else:
+        visible = np.concatenate([visible_vertices(vertices[i:i + 1], depth[i:i + 1], c, tolerance=tolerance)
+                                  for i, c in enumerate(cameras)]) if len(cameras) else np.zeros((0, 0), bool)
+    error = per_vertex_error_sym(pred, vertices if scored is None else scored) * 100
     return {"visible_fraction": float(visible.mean()),
             "mve_sym_visible_cm": float(error[visible].mean()) if visible.any() else float("nan"),
             "mve_sym_hidden_cm": float(error[~visible].mean()) if (~visible).any() else float("nan")}
@@ -111,12 +253,14 @@ def occluded_inputs(depth: np.ndarray, fraction: float, shape: str, fill: float,
 def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: str = "test",
              levels: tuple[float, ...] = LEVELS, shapes: tuple[str, ...] = SHAPES, seed: int = 0,
              max_samples: int | None = None, batch_size: int = 64, device: str = "cpu",
-             refine: RefineConfig | None = None, surface: bool = True) -> dict[str, Any]:
-    """Metrics of a checkpoint on a dataset split.
+             refine: RefineConfig | None = None, surface: bool = True, table: str = "nominal",
+             missing: tuple[float, ...] = MISSING_SHARES) -> dict[str, Any]:
+    """Metrics of a checkpoint on a dataset split, each sample read as it was recorded (the module docstring).
 
     Args:
         checkpoint: ``<stem>.safetensors`` / ``.json`` / ``<stem>``.
-        data_dir: dataset directory; its template and image size must match the checkpoint.
+        data_dir: dataset directory; its template (and, for framing ``"camera"`` checkpoints, its camera and
+            image size) must match the checkpoint.
         split: ``"train"``, ``"val"``, ``"test"`` or ``"all"``. The truth is compared in the checkpoint's vertex
             labelling (`ClothStateEstimator.labels`); ``mve_sym_cm`` does not depend on it.
         levels: occluded fractions of the cloth's image area.
@@ -126,39 +270,78 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         batch_size: inference batch size.
         device: torch device.
         refine: also score the unoccluded predictions after `estimator.inference.refine.refine_to_depth` (the result's
-            ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``).
+            ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``); only for
+            samples read with the training camera, the checkpoint's side and the nominal table.
         surface: also compute ``p2s_cm``, the slowest metric (its cost: docs/experiments.md, "Losses, labels and
             metrics"); False leaves it out.
+        table: ``"nominal"`` (the table top at z = 0 of the rig's frame, scored in the rig's frame) or ``"fit"``
+            (fitted to each image, scored in the table's frame): the module docstring.
+        missing: shares of the pixels made missing for the ``"missing"`` rows (empty: none).
 
     Returns:
         ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "edge_strain": ratio, "trtm_l1_cm": cm,
         "silhouette_pct": per cent (where the dataset records its cameras), "edge_strain_true":
-        the truth's, "labels": ..., "num_samples": N, ...,
+        the truth's, "labels": ..., "num_samples": N, "table": mode, "views": {"own_camera": samples read
+        with their own camera, "own_side": samples of another side, "offset_table": samples whose table is not
+        z = 0}, "table_fit": {"failures", "offset_error_mm", "tilt_error_deg"} (``"fit"`` only: the fitted
+        planes against the recorded ones, mean over samples), ...,
         "visibility": `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
         "p2s_cm", "edge_strain", "occluded_fraction"}, ...}}, "missing": {"3": {...}, "10": {...}}}`` (with
         3 % and 10 % of the pixels missing, half at depth edges, filled as `predict` fills them); the
         top-level metrics are unoccluded
         (`estimator.evaluation.metrics`).
     """
+    if table not in TABLE_MODES:
+        raise ValueError(f"table must be one of {TABLE_MODES}, got {table!r}")
     t0 = time.perf_counter()
     depth, vertices, manifest = load_split(data_dir, split, max_samples)
     est = open_for_data(checkpoint, manifest, depth, data_dir).to(device)
     vertices = est.in_labelling(vertices)
     camera = camera_of(manifest)
     far = None if camera is None else camera.zfar
-    pred = predict_batched(est.model, depth, batch_size, device)
     sides, cameras, planes = load_views(data_dir, split, max_samples)
-    clean = summary(pred, vertices, surface, sides)
+    views = Views(sides, cameras, planes)
+    groups = _groups(est, views)
+    plain = table == "nominal" and all(c is None and s is None for c, s, _ in groups) and bool(views.flat().all())
+    labels = scored_labels(vertices, views, table)
+
+    def predicted(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, int]:
+        if table == "nominal" and all(c is None and s is None for c, s, _ in groups):
+            return predict_batched(est.model, x, batch_size, device), None, 0
+        return predict_views(est, x, views, table, batch_size, device)
+
+    pred, fitted, failures = predicted(depth)
+    clean = summary(pred, labels, surface, sides)
     known = [c for c in cameras if c is not None]
     if len(known) == len(cameras):
-        clean["silhouette_pct"] = float(silhouette_errors(pred, depth, known, planes).mean())
+        clean["silhouette_pct"] = float(silhouette_errors(in_true_table_frame(pred, views, fitted), depth, known,
+                                                          planes).mean())
+    if plain:
+        visibility = visibility_errors(pred, vertices, depth, manifest)
+    elif len(known) == len(cameras):
+        seen = [camera_in_table_frame(c, plane) for c, plane in zip(known, planes, strict=True)]
+        visibility = visibility_errors(pred, vertices, depth, manifest, seen, labels)
+    else:
+        visibility = None
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
                               "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
-                              "edge_strain_true": edge_strain(vertices, sides),
-                              "visibility": visibility_errors(pred, vertices, depth, manifest), "occlusion": {}}
+                              "edge_strain_true": edge_strain(vertices, sides), "table": table,
+                              "views": {"own_camera": int(sum(len(i) for c, _, i in groups if c is not None)),
+                                        "own_side": int(sum(len(i) for _, s, i in groups if s is not None)),
+                                        "offset_table": int((~views.flat()).sum())},
+                              "visibility": visibility, "occlusion": {}}
+    if fitted is not None:
+        tilt = np.degrees(np.arccos(np.clip((fitted[:, :3] * planes[:, :3]).sum(1), -1.0, 1.0)))
+        result["table_fit"] = {"failures": failures,
+                               "offset_error_mm": float(np.abs(fitted[:, 3] - planes[:, 3]).mean() * 1000),
+                               "tilt_error_deg": float(tilt.mean())}
     if refine is not None:
         if camera is None:
             raise ValueError(f"{data_dir} records no camera: the fit to the depth needs it (evaluate without "
+                             "--refine-steps)")
+        if not plain:
+            raise ValueError(f"{data_dir} has views of their own camera, side or table, or --table fit: the fit "
+                             "to the depth reads the training camera on the nominal table only (evaluate without "
                              "--refine-steps)")
         started = time.perf_counter()
         refined = np.concatenate([refine_to_depth(pred[i:i + batch_size], depth[i:i + batch_size],
@@ -172,19 +355,19 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         result["occlusion"][shape] = {}
         for fraction in levels:
             x, achieved = occluded_inputs(depth, fraction, shape, est.fill_value, est.config.cloth_z0, seed, far)
-            metrics = clean if fraction == 0 else summary(predict_batched(est.model, x, batch_size, device),
-                                                          vertices, surface, sides)
+            metrics = clean if fraction == 0 else summary(predicted(x)[0], labels, surface, sides)
             result["occlusion"][shape][f"{round(fraction * 100)}"] = {**metrics, "occluded_fraction": achieved}
-    result["missing"] = {f"{round(share * 100)}": summary(predict_batched(est.model, drop_pixels(depth, share, seed),
-                                                                          batch_size, device), vertices, surface, sides)
-                         for share in MISSING_SHARES}
+    result["missing"] = {f"{round(share * 100)}": summary(predicted(drop_pixels(depth, share, seed))[0], labels,
+                                                          surface, sides)
+                         for share in missing}
     result["seconds"] = time.perf_counter() - t0
     return result
 
 
 def format_table(result: dict[str, Any]) -> str:
     """A plain-text table of an `evaluate` result."""
-    lines = [f"{result['arch']} on {result['data']} [{result['split']}], {result['num_samples']} samples",
+    table = f", table {result['table']}" if "table" in result else ""
+    lines = [f"{result['arch']} on {result['data']} [{result['split']}], {result['num_samples']} samples{table}",
              f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'p2s (cm)':>10}"
              f"{'strain':>8}{'occluded':>10}"]
     for shape, per_level in result["occlusion"].items():
@@ -198,6 +381,10 @@ def format_table(result: dict[str, Any]) -> str:
                  f"predicted, {result['edge_strain_true']:.3f} true")
     silhouette = f", silhouette error {result['silhouette_pct']:.1f} %" if "silhouette_pct" in result else ""
     lines.append(f"TRTM's figures: L1 per coordinate on a 0.3 m cloth {result['trtm_l1_cm']:.2f} cm{silhouette}")
+    if result.get("table_fit"):
+        f = result["table_fit"]
+        lines.append(f"fitted table: {f['offset_error_mm']:.2f} mm and {f['tilt_error_deg']:.2f} deg from the recorded "
+                     f"one on average, {f['failures']} fits failed (read on the nominal table)")
     if result.get("visibility"):
         v = result["visibility"]
         lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "
