@@ -13,6 +13,7 @@ import torch
 from clothlift.core.camera import FLAT_TABLE, CameraModel
 from clothlift.core.grid import canonical_labels
 from clothlift.core.table import TableFitError, camera_in_table_frame, fit_table_plane
+from estimator.inference.depth_fit import DepthFitConfig, fit_to_depth
 from estimator.inference.depth_input import check_depth, fill_missing
 from estimator.inference.refine import RefineConfig, refine_to_depth
 from estimator.inference.sizes import size_factor
@@ -233,7 +234,8 @@ class ClothStateEstimator:
         return [camera_in_table_frame(camera, plane) for plane in self.table_planes(depth, camera, table)]
 
     def predict(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None, *,
-                table: TableSpec = "nominal", cloth_side: float | None = None) -> np.ndarray | torch.Tensor:
+                table: TableSpec = "nominal", cloth_side: float | None = None,
+                fit: bool | DepthFitConfig = False) -> np.ndarray | torch.Tensor:
         """Estimate the cloth's vertices.
 
         Args:
@@ -253,6 +255,9 @@ class ClothStateEstimator:
             cloth_side: the square cloth's side (m, `clothlift.core.grid.SIDE_RANGE`); None: the checkpoint's. A
                 cloth of another side is read as the checkpoint's in a world scaled by their ratio
                 (`estimator.inference.sizes`; framing ``"cloth"`` checkpoints only).
+            fit: move each mesh onto the surface the depth shows and inside its outline
+                (`estimator.inference.depth_fit.fit_to_depth`, about a network pass's time; True or its settings),
+                with the camera the depth is read with (the checkpoint's or ``camera``; none known: no fit).
 
         Returns:
             ``(B, V, 3)`` float32 vertex positions in metres, row-major grid order (``B = 1`` for a single
@@ -275,7 +280,7 @@ class ClothStateEstimator:
                                  "records its camera (or camera=); this one reads its training cloth only")
             if not isinstance(table, str):  # the plane n . x = d in the scaled world: n . x = factor d
                 table = np.asarray(table, dtype=np.float64) * np.array([1.0, 1.0, 1.0, factor])
-            out = self.predict(depth * factor, view.scaled(factor), table=table)
+            out = self.predict(depth * factor, view.scaled(factor), table=table, fit=fit)
             return out / factor
         x, projection = self._as_batch(depth, camera)
         cameras = None if _is_nominal(table) else self._cameras(depth, camera, table)
@@ -285,6 +290,16 @@ class ClothStateEstimator:
             else:  # one camera an image
                 out = torch.cat([self.model(x[i:i + 1], projection=self._projection(c))
                                  for i, c in enumerate(cameras)])
+        view = camera or self.camera
+        if fit is not False and view is not None:
+            images = np.asarray(depth.detach().cpu() if isinstance(depth, torch.Tensor) else depth, dtype=np.float32)
+            images = images[None] if images.ndim == 2 else images
+            config = fit if isinstance(fit, DepthFitConfig) else None
+            meshes = out.cpu().numpy()
+            fitted = np.concatenate([fit_to_depth(meshes[i:i + 1], images[i:i + 1],
+                                                  view if cameras is None else cameras[i], self.model.template,
+                                                  config) for i in range(len(meshes))])
+            out = torch.from_numpy(fitted).to(out.device)
         return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
 
     def _projection(self, camera: CameraModel | None) -> torch.Tensor | None:

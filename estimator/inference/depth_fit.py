@@ -1,0 +1,169 @@
+"""A fast fit of a predicted mesh to the depth it was predicted from: a few linear least-squares solves.
+
+The network places the cloth's layers; the depth image says exactly where the top layer is and where the
+cloth is not. `fit_to_depth` keeps the prediction's shape (its edge vectors) and moves it onto what the camera
+sees, in ``iterations`` rounds of: find targets for some vertices, then solve one linear system for all.
+
+Targets, each a vertex position (m) with a weight:
+
+- **surface**: a vertex whose pixel sees the cloth and that lies in front of the seen surface, or on it within
+  ``layer`` (the top layer), moves along its camera ray to one cloth radius behind the surface (vertex centres
+  lie a radius under the top of the layer they belong to); vertices further behind are hidden layers and get
+  no target;
+- **outline**: a vertex whose pixel sees bare table moves to the nearest observed cloth point (less the
+  radius in z), so the outline shrinks to the observed one;
+- **coverage**: each observed cloth point (``points`` drawn from the image) pulls its nearest vertex, so the
+  outline grows over observed cloth no vertex covers.
+
+The solve: minimise ``smooth * sum_edges |(x_i - x_j) - (p_i - p_j)|^2 + sum_targets w |x_i - t|^2 + prior *
+sum |x_i - p_i|^2`` over the vertices ``x``, with ``p`` the prediction: ``(smooth L + W + prior I) x = smooth L p
++ W t + prior p`` with ``L`` the template's graph Laplacian, one ``(V, V)`` system with three right-hand sides.
+Hidden vertices follow their visible neighbours through the edge term. It does not change which vertex goes
+where (the labelling). The solves run in torch (float64, on the caller's torch threads: numpy's BLAS would
+start threads of its own).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from clothlift.core.camera import CameraModel
+from clothlift.core.grid import TemplateGraph
+
+
+@dataclass(frozen=True)
+class DepthFitConfig:
+    """Settings of `fit_to_depth` (lengths in metres)."""
+
+    iterations: int = 4
+    """Rounds of targets and solve."""
+    layer: float = 0.006
+    """A vertex up to this far behind the seen surface (beyond its radius) belongs to the top layer."""
+    above: float = 0.003
+    """A pixel whose point lies more than this over the table sees the cloth."""
+    points: int = 600
+    """Observed cloth points drawn from the image for the outline and coverage targets."""
+    surface_weight: float = 1.0
+    """Weight of a surface target."""
+    outline_weight: float = 4.0
+    """Weight of an outline target."""
+    coverage_weight: float = 4.0
+    """Weight of a coverage target (a vertex pulled by several points: their mean, the weight once)."""
+    coverage_gap: float = 0.01
+    """A point pulls its nearest vertex only when it lies more than this (m, in xy) from it."""
+    smooth: float = 1.0
+    """Weight of keeping the prediction's edge vectors."""
+    prior: float = 0.01
+    """Weight of staying at the prediction (fixes the hidden vertices' drift)."""
+    seed: int = 0
+    """Seed of the point draw."""
+
+    def __post_init__(self) -> None:
+        if self.iterations < 0 or self.points < 1 or min(self.smooth, self.prior) <= 0:
+            raise ValueError("need iterations >= 0, points >= 1 and smooth, prior > 0")
+
+
+@functools.cache
+def _laplacian_of(grid_n: int, edges: bytes) -> np.ndarray:
+    return _laplacian_array(grid_n, np.frombuffer(edges, dtype=np.int64).reshape(2, -1))
+
+
+def _laplacian(template: TemplateGraph) -> np.ndarray:
+    """``(V, V)`` graph Laplacian of the template's undirected edges (computed once a template)."""
+    return _laplacian_of(template.grid_n, np.ascontiguousarray(template.edges, dtype=np.int64).tobytes())
+
+
+def _laplacian_array(grid_n: int, edges: np.ndarray) -> np.ndarray:
+    v = grid_n ** 2
+    a, b = edges
+    keep = a < b  # each undirected edge once
+    a, b = a[keep], b[keep]
+    laplacian = np.zeros((v, v))
+    np.add.at(laplacian, (a, a), 1.0)
+    np.add.at(laplacian, (b, b), 1.0)
+    np.add.at(laplacian, (a, b), -1.0)
+    np.add.at(laplacian, (b, a), -1.0)
+    return laplacian
+
+
+def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, template: TemplateGraph,
+                 config: DepthFitConfig | None = None) -> np.ndarray:
+    """Fit predicted meshes to their depth images (see the module docstring).
+
+    Args:
+        vertices: ``(B, V, 3)`` predicted positions (m) in the frame of ``camera``'s pose, the table at z = 0.
+        depth: ``(B, H, W)`` the depth images (m; 0 or NaN: missing) they were predicted from.
+        camera: the camera of the depth, in the same frame.
+        template: the cloth's template graph; its ``z0`` is the cloth radius.
+        config: settings.
+
+    Returns:
+        ``(B, V, 3)`` float32 fitted positions (m).
+    """
+    config = config or DepthFitConfig()
+    vertices = np.asarray(vertices, dtype=np.float64)
+    depth = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
+    if vertices.ndim != 3 or depth.ndim != 3 or len(vertices) != len(depth):
+        raise ValueError(f"need vertices (B, V, 3) and depth (B, H, W) of the same B, got {vertices.shape} and "
+                         f"{depth.shape}")
+    radius = float(template.z0)
+    laplacian = _laplacian(template)
+    system = torch.from_numpy(config.smooth * laplacian + config.prior * np.eye(len(laplacian)))
+    origin = np.asarray(camera.position, dtype=np.float64)
+    h, w = depth.shape[1:]
+    rng = np.random.default_rng(config.seed)
+    out = np.empty_like(vertices)
+    for k, (predicted, image) in enumerate(zip(vertices, depth, strict=True)):
+        world = camera.backproject(image).astype(np.float64)
+        valid = image.ravel() > 0
+        cloth = valid & (world[:, 2] > config.above)
+        table = (valid & ~cloth).reshape(h, w)
+        observed = world[cloth]
+        if len(observed) == 0:
+            out[k] = predicted
+            continue
+        observed = observed[rng.integers(0, len(observed), config.points)]
+        surface = np.where(cloth, image.ravel(), 0.0).reshape(h, w)
+        rhs_fixed = config.smooth * laplacian @ predicted + config.prior * predicted
+        x = predicted.copy()
+        for _ in range(config.iterations):
+            weight, target = np.zeros(len(x)), np.zeros_like(x)
+            local = camera.camera_frame(x)
+            z = local[:, 2]
+            uv = camera.project(x)
+            col = np.clip(np.nan_to_num(uv[:, 0], nan=-1).astype(int), -1, w)
+            row = np.clip(np.nan_to_num(uv[:, 1], nan=-1).astype(int), -1, h)
+            inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+            seen = np.zeros(len(x))
+            seen[inside] = surface[row[inside], col[inside]]
+            bare = np.zeros(len(x), dtype=bool)
+            bare[inside] = table[row[inside], col[inside]]
+            top = (seen > 0) & (z < seen + radius + config.layer)
+            along = seen[top] + radius  # the vertex centre's depth on its ray
+            target[top] = origin + (x[top] - origin) * (along / z[top])[:, None]
+            weight[top] = config.surface_weight
+            dx, dy = x[:, None, 0] - observed[None, :, 0], x[:, None, 1] - observed[None, :, 1]
+            gaps = dx * dx + dy * dy  # (V, P) squared distances in xy
+            if bare.any():
+                nearest = observed[gaps[bare].argmin(axis=1)]
+                target[bare] = nearest - np.array([0.0, 0.0, radius])
+                weight[bare] = config.outline_weight
+            closest = gaps.argmin(axis=0)  # each point's nearest vertex
+            far = gaps[closest, np.arange(len(observed))] > config.coverage_gap ** 2
+            if far.any():
+                pulled = np.zeros_like(x)
+                counts = np.zeros(len(x))
+                np.add.at(pulled, closest[far], observed[far] - np.array([0.0, 0.0, radius]))
+                np.add.at(counts, closest[far], 1.0)
+                free = (counts > 0) & (weight == 0)
+                target[free] = pulled[free] / counts[free, None]
+                weight[free] = config.coverage_weight
+            matrix = system + torch.diag(torch.from_numpy(weight))
+            x = torch.linalg.solve(matrix, torch.from_numpy(rhs_fixed + weight[:, None] * target)).numpy()
+            x[:, 2] = np.maximum(x[:, 2], radius)  # no vertex in the table
+        out[k] = x
+    return out.astype(np.float32)
