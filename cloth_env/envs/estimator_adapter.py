@@ -29,6 +29,7 @@ class EstimatorAdapter:
             torch's setting. One thread per environment process is fastest on a shared CPU.
         camera: the environment's `clothlift.core.camera.CameraModel`, checked against the
             camera the checkpoint was trained with (when it records one).
+        fit: fit each estimate to its depth image (`estimator.inference.depth_fit`).
 
     Raises:
         FileNotFoundError: the default checkpoint is not shipped yet.
@@ -36,7 +37,8 @@ class EstimatorAdapter:
     """
 
     def __init__(self, checkpoint: str | os.PathLike | None, grid_n: int, image_size: tuple[int, int],
-                 cloth_side: float, torch_threads: int | None = 1, camera: CameraModel | None = None):
+                 cloth_side: float, torch_threads: int | None = 1, camera: CameraModel | None = None,
+                 fit: bool = True):
         from estimator.inference.state_estimator import DEFAULT_CHECKPOINT
         from estimator.network.checkpoint import check_fits, checkpoint_paths, read_checkpoint_config
 
@@ -53,7 +55,7 @@ class EstimatorAdapter:
         self.weights = weights
         self.grid_n, self.cloth_side = grid_n, cloth_side
         self.image_size = cast("tuple[int, int]", tuple(image_size))
-        self.torch_threads = torch_threads
+        self.torch_threads, self.fit = torch_threads, fit
         self._estimator: Any = None
 
     @property
@@ -78,7 +80,7 @@ class EstimatorAdapter:
         cloth of ``cloth_side`` (m; None: the environment's at construction)."""
         side = self.cloth_side if cloth_side is None else cloth_side
         depth = np.ascontiguousarray(depth, dtype=np.float32)
-        return np.asarray(self.estimator.predict(depth, cloth_side=side)[0])
+        return np.asarray(self.estimator.predict(depth, cloth_side=side, fit=self.fit)[0])
 
     def __repr__(self) -> str:
         return f"EstimatorAdapter({self.weights}, loaded={self._estimator is not None})"
