@@ -80,7 +80,7 @@ class EstimatorAdapter:
         cloth of ``cloth_side`` (m; None: the environment's at construction)."""
         side = self.cloth_side if cloth_side is None else cloth_side
         depth = np.ascontiguousarray(depth, dtype=np.float32)
-        return np.asarray(self.estimator.predict(depth, cloth_side=side, fit=self.fit)[0])
+        return np.asarray(self.estimator.predict(depth, table="nominal", cloth_side=side, fit=self.fit)[0])
 
     def __repr__(self) -> str:
         return f"EstimatorAdapter({self.weights}, loaded={self._estimator is not None})"

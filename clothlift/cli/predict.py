@@ -234,7 +234,8 @@ def _predict(args: argparse.Namespace) -> int:
         depth = np.where(~cloth & (heights > ABOVE), np.float32(0.0), depth)
     if args.table == "nominal":  # the training camera itself also suits a checkpoint of framing "camera"
         same = est.camera is not None and not est.camera.same_view(camera)
-        vertices = np.asarray(est.predict(depth, None if same else camera, cloth_side=args.cloth_side))[0]
+        vertices = np.asarray(est.predict(depth, None if same else camera, table="nominal",
+                                          cloth_side=args.cloth_side))[0]
     else:
         vertices = np.asarray(est.predict(depth, camera, table=plane, cloth_side=args.cloth_side))[0]
     faces = grid_faces(est.grid_n)

@@ -74,7 +74,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from estimator.inference.refine import RefineConfig
 
     result = evaluate(args.checkpoint, args.data, args.split, seed=args.seed, max_samples=args.max_samples,
-                      batch_size=args.batch_size, device=args.device, table=args.table,
+                      batch_size=args.batch_size, device=args.device, table=args.table, depth_fit=args.depth_fit,
                       refine=RefineConfig(steps=args.refine_steps) if args.refine_steps else None)
     if args.figures:
         result["figures"] = [str(p) for p in write_figures(args.checkpoint, args.data, args.figures, args.split,
@@ -82,7 +82,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.baseline:
         result["baseline"] = evaluate(args.baseline, args.data, args.split, seed=args.seed,
                                       max_samples=args.max_samples, batch_size=args.batch_size, device=args.device,
-                                      table=args.table)
+                                      table=args.table, depth_fit=args.depth_fit)
     if args.json:
         json.dump(result, sys.stdout, indent=1)
         print()
@@ -181,5 +181,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                         "move the labels into the rig's frame, where the prediction is scored. 'fit': the plane "
                         "fitted to each depth image (framing 'cloth' checkpoints), prediction and labels both in "
                         "the table's frame")
+    p.add_argument("--depth-fit", action="store_true",
+                   help="score the predictions after the fit to the depth, as predict() gives them by default "
+                        "(estimator.inference.depth_fit) [default: the network's meshes]")
     p.set_defaults(func=_evaluate)
 

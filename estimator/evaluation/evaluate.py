@@ -145,7 +145,8 @@ def _groups(est: ClothStateEstimator, views: Views) -> list[tuple[CameraModel | 
 
 
 def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, table: str = "nominal",
-                  batch_size: int = 64, device: str = "cpu") -> tuple[np.ndarray, np.ndarray | None, int]:
+                  batch_size: int = 64, device: str = "cpu", depth_fit: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray | None, int]:
     """Predict every sample as it was recorded.
 
     Args:
@@ -155,6 +156,7 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
         table: ``"nominal"`` (the table at z = 0 of the rig's frame) or ``"fit"`` (fitted to each image).
         batch_size: images a model call.
         device: torch device of `predict_batched`.
+        depth_fit: fit each prediction to its depth (`estimator.inference.depth_fit`, `predict(fit=True)`).
 
     Returns:
         ``(pred, planes, failures)``: ``(N, V, 3)`` float32 metres, in the rig's frame (``"nominal"``) or each
@@ -167,7 +169,7 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
     planes = np.tile(np.asarray(FLAT_TABLE, dtype=np.float64), (len(depth), 1)) if table == "fit" else None
     failures = 0
     for camera, side, indices in _groups(est, views):
-        if table == "nominal" and camera is None and side is None:
+        if table == "nominal" and camera is None and side is None and not depth_fit:
             pred[indices] = predict_batched(est.model, depth[indices], batch_size, device)
             continue
         if planes is not None:
@@ -179,7 +181,7 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
         for start in range(0, len(indices), batch_size):
             chunk = indices[start:start + batch_size]
             spec: str | np.ndarray = "nominal" if planes is None else planes[chunk]
-            pred[chunk] = np.asarray(est.predict(depth[chunk], camera, table=spec, cloth_side=side))
+            pred[chunk] = np.asarray(est.predict(depth[chunk], camera, table=spec, cloth_side=side, fit=depth_fit))
     return pred, planes, failures
 
 
@@ -254,7 +256,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
              levels: tuple[float, ...] = LEVELS, shapes: tuple[str, ...] = SHAPES, seed: int = 0,
              max_samples: int | None = None, batch_size: int = 64, device: str = "cpu",
              refine: RefineConfig | None = None, surface: bool = True, table: str = "nominal",
-             missing: tuple[float, ...] = MISSING_SHARES) -> dict[str, Any]:
+             missing: tuple[float, ...] = MISSING_SHARES, depth_fit: bool = False) -> dict[str, Any]:
     """Metrics of a checkpoint on a dataset split, each sample read as it was recorded (the module docstring).
 
     Args:
@@ -277,6 +279,8 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         table: ``"nominal"`` (the table top at z = 0 of the rig's frame, scored in the rig's frame) or ``"fit"``
             (fitted to each image, scored in the table's frame): the module docstring.
         missing: shares of the pixels made missing for the ``"missing"`` rows (empty: none).
+        depth_fit: score the predictions after the fit to the depth (`estimator.inference.depth_fit`), as
+            `ClothStateEstimator.predict` gives them by default.
 
     Returns:
         ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "edge_strain": ratio, "trtm_l1_cm": cm,
@@ -306,9 +310,9 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     labels = scored_labels(vertices, views, table)
 
     def predicted(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, int]:
-        if table == "nominal" and all(c is None and s is None for c, s, _ in groups):
+        if table == "nominal" and all(c is None and s is None for c, s, _ in groups) and not depth_fit:
             return predict_batched(est.model, x, batch_size, device), None, 0
-        return predict_views(est, x, views, table, batch_size, device)
+        return predict_views(est, x, views, table, batch_size, device, depth_fit)
 
     pred, fitted, failures = predicted(depth)
     clean = summary(pred, labels, surface, sides)
@@ -325,7 +329,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         visibility = None
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
                               "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
-                              "edge_strain_true": edge_strain(vertices, sides), "table": table,
+                              "edge_strain_true": edge_strain(vertices, sides), "table": table, "depth_fit": depth_fit,
                               "views": {"own_camera": int(sum(len(i) for c, _, i in groups if c is not None)),
                                         "own_side": int(sum(len(i) for _, s, i in groups if s is not None)),
                                         "offset_table": int((~views.flat()).sum())},

@@ -26,6 +26,7 @@ start threads of its own).
 from __future__ import annotations
 
 import functools
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -44,7 +45,13 @@ class DepthFitConfig:
     layer: float = 0.006
     """A vertex up to this far behind the seen surface (beyond its radius) belongs to the top layer."""
     above: float = 0.003
-    """A pixel whose point lies more than this over the table sees the cloth."""
+    """A pixel whose point lies more than this over the table sees the cloth, or more than ``noise_sigmas``
+    times the table's noise where that is higher."""
+    noise_sigmas: float = 4.0
+    """The cloth threshold in units of the table pixels' height noise (their median absolute deviation x 1.48,
+    the table pixels being those over ``reach`` from the prediction)."""
+    reach: float = 0.05
+    """Observed cloth points further than this (m, in xy) from the prediction are left out (noise, clutter)."""
     points: int = 600
     """Observed cloth points drawn from the image for the outline and coverage targets."""
     surface_weight: float = 1.0
@@ -90,6 +97,29 @@ def _laplacian_array(grid_n: int, edges: np.ndarray) -> np.ndarray:
     return laplacian
 
 
+def median3(image: np.ndarray) -> np.ndarray:
+    """``image (H, W)`` (m; 0: missing) with each valid pixel the median of the valid pixels of its 3x3
+    neighbourhood: a sensor's speckle and flying pixels out (an outline's corners lose a pixel)."""
+    padded = np.pad(np.where(image > 0, image, np.nan), 1, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, (3, 3)).reshape(*image.shape, 9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-missing windows
+        median = np.nanmedian(windows, axis=-1)
+    return np.where(image > 0, np.nan_to_num(median, nan=0.0), 0.0)
+
+
+def _near(points: np.ndarray, mesh: np.ndarray, reach: float) -> np.ndarray:
+    """``(P,)`` bool: which xy ``points (P, 2)`` lie within ``reach`` (m) of a vertex of ``mesh (V, 2)``, tested on
+    a grid of ``reach`` cells (a point is near when a vertex is in its cell or the 8 around it, so within
+    about 2 reach)."""
+    cell = np.floor(mesh / reach).astype(np.int64)
+    occupied = {(int(a) + da, int(b) + db) for a, b in cell for da in (-1, 0, 1) for db in (-1, 0, 1)}
+    keys = np.floor(points / reach).astype(np.int64)
+    lookup = np.array(sorted(occupied), dtype=np.int64)
+    code = lookup[:, 0] * 1_000_003 + lookup[:, 1]
+    return np.isin(keys[:, 0] * 1_000_003 + keys[:, 1], code)
+
+
 def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, template: TemplateGraph,
                  config: DepthFitConfig | None = None) -> np.ndarray:
     """Fit predicted meshes to their depth images (see the module docstring).
@@ -120,9 +150,17 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
     for k, (predicted, image) in enumerate(zip(vertices, depth, strict=True)):
         world = camera.backproject(image).astype(np.float64)
         valid = image.ravel() > 0
-        cloth = valid & (world[:, 2] > config.above)
+        near = _near(world[:, :2], predicted[:, :2], config.reach)
+        floor = world[valid & ~near, 2]
+        noise = 1.48 * float(np.median(np.abs(floor - np.median(floor)))) if len(floor) > 50 else 0.0
+        if config.noise_sigmas * noise > config.above:  # a noisy sensor: speckle and flying pixels out first
+            image = median3(image)
+            world = camera.backproject(image).astype(np.float64)
+            floor = world[valid & ~near, 2]
+            noise = 1.48 * float(np.median(np.abs(floor - np.median(floor))))
+        cloth = valid & (world[:, 2] > max(config.above, config.noise_sigmas * noise))
         table = (valid & ~cloth).reshape(h, w)
-        observed = world[cloth]
+        observed = world[cloth & near]
         if len(observed) == 0:
             out[k] = predicted
             continue

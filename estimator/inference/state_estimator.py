@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import warnings
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from estimator.network.model import EstimatorModel
 
 TableSpec = str | np.ndarray
 """The ``table=`` of `ClothStateEstimator.predict`: ``"nominal"``, ``"fit"`` or a plane ``(4,)`` / ``(B, 4)``."""
-TABLE_MODES = ("nominal", "fit")
+TABLE_MODES = ("auto", "nominal", "fit")
 
 DEFAULT_CHECKPOINT = Path(str(files("clothlift.assets") / "estimator_gat.safetensors"))
 """The shipped GAT checkpoint (the repository's ``assets/``, installed as ``clothlift.assets``)."""
@@ -227,6 +228,16 @@ class ClothStateEstimator:
                              "(camera=) to read it in the table's frame")
         return camera
 
+    def _auto_table(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None) -> TableSpec:
+        """``table="auto"``: the fitted planes ``(B, 4)``, or ``"nominal"`` (see `predict`)."""
+        if self.config.framing != "cloth" or (camera or self.camera) is None:
+            return "nominal"
+        try:
+            return self.table_planes(depth, camera, "fit")
+        except TableFitError as err:
+            warnings.warn(f"{err}; reading the table at z = 0 of the camera's frame", stacklevel=3)
+            return "nominal"
+
     def _cameras(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None, table: TableSpec
                  ) -> list[CameraModel]:
         """The camera each image is read with in the table's frame (``table`` other than ``"nominal"``)."""
@@ -234,8 +245,8 @@ class ClothStateEstimator:
         return [camera_in_table_frame(camera, plane) for plane in self.table_planes(depth, camera, table)]
 
     def predict(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None, *,
-                table: TableSpec = "nominal", cloth_side: float | None = None,
-                fit: bool | DepthFitConfig = False) -> np.ndarray | torch.Tensor:
+                table: TableSpec = "auto", cloth_side: float | None = None,
+                fit: bool | DepthFitConfig = True) -> np.ndarray | torch.Tensor:
         """Estimate the cloth's vertices.
 
         Args:
@@ -245,8 +256,10 @@ class ClothStateEstimator:
             camera: the camera ``depth`` comes from, when it is not the training camera (intrinsics, pose,
                 image size): only for checkpoints trained with framing ``"cloth"``, which read a metric
                 window on the cloth from any camera that sees it at a density like the training camera's.
-            table: where the table is. ``"nominal"``: the plane z = 0 of the frame the camera's pose is given
-                in. ``"fit"``: fitted to each image's own pixels (`clothlift.core.table.fit_table_plane`), for a
+            table: where the table is. ``"auto"`` (the default): ``"fit"`` for a framing ``"cloth"`` checkpoint
+                whose camera is known, falling back to ``"nominal"`` with a warning when an image shows too little
+                table; ``"nominal"`` otherwise. ``"nominal"``: the plane z = 0 of the frame the camera's pose is
+                given in. ``"fit"``: fitted to each image's own pixels (`clothlift.core.table.fit_table_plane`), for a
                 rig that knows its table only roughly (a few millimetres off doubles the error). A plane
                 ``(4,)`` or ``(B, 4)`` ``(nx, ny, nz, d)`` (points with n . x = d, unit n towards the camera) in
                 the camera's frame. Other than ``"nominal"``, the depth is read with the camera expressed in the
@@ -256,8 +269,9 @@ class ClothStateEstimator:
                 cloth of another side is read as the checkpoint's in a world scaled by their ratio
                 (`estimator.inference.sizes`; framing ``"cloth"`` checkpoints only).
             fit: move each mesh onto the surface the depth shows and inside its outline
-                (`estimator.inference.depth_fit.fit_to_depth`, about a network pass's time; True or its settings),
-                with the camera the depth is read with (the checkpoint's or ``camera``; none known: no fit).
+                (`estimator.inference.depth_fit.fit_to_depth`, about a network pass's time; True (the default),
+                its settings, or False for the network's mesh alone), with the camera the depth is read with (the
+                checkpoint's or ``camera``; none known: no fit).
 
         Returns:
             ``(B, V, 3)`` float32 vertex positions in metres, row-major grid order (``B = 1`` for a single
@@ -272,6 +286,8 @@ class ClothStateEstimator:
             TableFitError: ``table="fit"`` where an image shows too little table (a `ValueError`): show more of
                 the table around the cloth, or pass ``table="nominal"`` or the plane.
         """
+        if isinstance(table, str) and table == "auto":
+            table = self._auto_table(depth, camera)
         if cloth_side is not None and abs(float(cloth_side) - self.config.cloth_side) > 1e-6:
             factor = size_factor(cloth_side, self.config.cloth_side)
             view = camera or self.camera

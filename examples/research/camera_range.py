@@ -62,7 +62,8 @@ def main() -> None:
         for state in states:
             sim.set_state(state)
             depth = camera.render(sim.data)
-            pred = estimator.predict(depth, camera=camera_model(config) if changes else None)
+            pred = estimator.predict(depth, camera=camera_model(config) if changes else None, table="nominal",
+                                     fit=False)
             errors.append(float(per_sample_mve_sym(pred, state[None])[0]) * 100)
         camera.close()
         result["cameras"][name] = {"mve_sym_cm": float(np.mean(errors)), "config": changes}

@@ -15,8 +15,9 @@ once with ``table="fit"`` (the plane fitted to each image; scored in the table's
   12 cm to the side). Its true pose is recorded, so the estimator reads the depth with ``camera=`` that pose.
 - ``sensor``: the same states seen through the depth sensor model (``clothlift render ... --depth-model
   sensor``; rendered into ``--sensor`` if it is not there).
-- ``side_0.3``, ``side_0.6``, ``stiff_band``: generated datasets of 0.3 m and 0.6 m cloths and of the stiff
-  material band (``--generated``), other states than the clean row's; each sample is read at its own side.
+- ``default``, ``side_0.3``, ``side_0.6``, ``stiff_band``: generated datasets of fresh seeds (``--generated``):
+  the default cloth, 0.3 m and 0.6 m cloths and the stiff material band, other states than the clean row's; each
+  sample is read at its own side. ``--depth-fit`` scores every row after the fit to the depth.
 
 A generated dataset is evaluated when its manifest says it is complete; with ``--partial`` one still being
 generated is evaluated on its finished shards (copied with a manifest into ``--work``; ``n`` says how many).
@@ -60,7 +61,8 @@ from table_frame import OFFSETS  # noqa: E402
 
 TILT_DEG = 5.0
 """Tilt of the ``camera_tilt_5deg`` row's camera (degrees, about the x axis through the table's centre)."""
-GENERATED = {"side_0.3": "data/eval_side0.3", "side_0.6": "data/eval_side0.6", "stiff_band": "data/eval_stiffband"}
+GENERATED = {"default": "data/eval_default", "side_0.3": "data/eval_side0.3", "side_0.6": "data/eval_side0.6",
+             "stiff_band": "data/eval_stiffband"}
 """The generated rows' default datasets."""
 RADIUS = storage.MATERIAL_KEYS.index("radius")
 
@@ -151,9 +153,11 @@ def partial_copy(directory: str | Path, out: str | Path) -> Path:
     return out
 
 
-def score(checkpoint: str, data: str | Path, table: str) -> dict[str, Any]:
-    """The clean figures of ``checkpoint`` on every sample of ``data`` read on ``table``."""
-    result = evaluate(checkpoint, data, "all", levels=(0.0,), shapes=(), surface=False, table=table, missing=())
+def score(checkpoint: str, data: str | Path, table: str, depth_fit: bool = False) -> dict[str, Any]:
+    """The clean figures of ``checkpoint`` on every sample of ``data`` read on ``table`` (after the fit to the
+    depth with ``depth_fit``)."""
+    result = evaluate(checkpoint, data, "all", levels=(0.0,), shapes=(), surface=False, table=table, missing=(),
+                      depth_fit=depth_fit)
     row = {"n": result["num_samples"], "mve_sym_cm": result["mve_sym_cm"], "trtm_l1_cm": result["trtm_l1_cm"],
            "silhouette_pct": result.get("silhouette_pct"), "views": result["views"]}
     if "table_fit" in result:
@@ -175,6 +179,7 @@ def main() -> None:
     parser.add_argument("--partial", action="store_true",
                         help="also evaluate generated datasets still being written, on their finished shards")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    parser.add_argument("--depth-fit", action="store_true", help="score the predictions after the fit to the depth")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     work = Path(args.work)
@@ -212,7 +217,8 @@ def main() -> None:
     for name, path, extra in rows:
         for table in TABLE_MODES:
             started = time.perf_counter()
-            row = {"condition": name, "table": table, "data": str(path), **extra, **score(args.checkpoint, path, table)}
+            row = {"condition": name, "table": table, "depth_fit": args.depth_fit, "data": str(path), **extra,
+                   **score(args.checkpoint, path, table, args.depth_fit)}
             if name == "clean":
                 clean[table] = row
             base = clean[table]

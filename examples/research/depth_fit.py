@@ -57,7 +57,7 @@ def main() -> None:
     est = ClothStateEstimator.default()
     camera = est.camera
     started = time.perf_counter()
-    pred = np.concatenate([est.predict(d) for d in depth])
+    pred = np.concatenate([est.predict(d, table="nominal", fit=False) for d in depth])
     predict_s = (time.perf_counter() - started) / len(depth)
     config = DepthFitConfig(iterations=args.iterations)
     started = time.perf_counter()

@@ -83,13 +83,13 @@ def main() -> None:
         if offset == 0:
             common["max_diff_to_stored_depth_m"] = float(np.abs(depth - stored).max())
         rig = vertices + np.array([0.0, 0.0, offset], np.float32)
-        pred = np.asarray(est.predict(depth))
+        pred = np.asarray(est.predict(depth, table="nominal", fit=False))
         print(json.dumps({**common, "table": "nominal", "mve_sym_cm": mve_sym_cm(pred, rig),
                           "trtm_l1_cm": trtm_l1_cm(pred, rig, side),
                           "mve_sym_cm_table_frame": mve_sym_cm(pred, vertices),
                           "trtm_l1_cm_table_frame": trtm_l1_cm(pred, vertices, side)}), flush=True)
         planes = est.table_planes(depth, table="fit")
-        pred = np.asarray(est.predict(depth, table=planes))
+        pred = np.asarray(est.predict(depth, table=planes, fit=False))
         print(json.dumps({**common, "table": "fit", "mve_sym_cm": mve_sym_cm(pred, vertices),
                           "trtm_l1_cm": trtm_l1_cm(pred, vertices, side),
                           "plane_error_mm": float(np.abs(planes[:, 3] - offset).mean() * 1000),
@@ -99,10 +99,10 @@ def main() -> None:
         image = images[args.offsets[0]][0]
         for table in ("nominal", "fit"):
             for _ in range(10):
-                est.predict(image, table=table)
+                est.predict(image, table=table, fit=False)
             start = time.perf_counter()
             for _ in range(args.time):
-                est.predict(image, table=table)
+                est.predict(image, table=table, fit=False)
             seconds = (time.perf_counter() - start) / args.time
             print(json.dumps({"timing": table, "calls": args.time, "ms_per_call": seconds * 1000,
                               "torch_threads": torch.get_num_threads()}), flush=True)

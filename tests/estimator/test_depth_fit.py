@@ -60,6 +60,7 @@ def test_predict_with_the_fit_is_the_fitted_prediction(flat_view):
 
     depth, camera, _, template = flat_view
     est = ClothStateEstimator.default()
-    plain, fitted = est.predict(depth), est.predict(depth, fit=True)
+    plain, fitted = est.predict(depth, table="nominal", fit=False), est.predict(depth, table="nominal")
     np.testing.assert_allclose(fitted, fit_to_depth(plain, depth[None], est.camera, est.model.template), atol=1e-5)
     assert not np.allclose(plain, fitted)
+    np.testing.assert_allclose(est.predict(depth), fitted, atol=1e-3)  # the default: fitted table, fitted mesh

@@ -69,7 +69,7 @@ def test_samples_of_another_side_are_read_at_their_side(views):
     recorded = Views(np.array([0.3, 0.5]), [est.camera, est.camera], np.tile(np.asarray(FLAT_TABLE), (2, 1)))
     pred, planes, failures = predict_views(est, depth, recorded)
     assert planes is None and failures == 0
-    np.testing.assert_allclose(pred[:1], est.predict(depth[:1], cloth_side=0.3), atol=1e-6)
+    np.testing.assert_allclose(pred[:1], est.predict(depth[:1], table="nominal", cloth_side=0.3, fit=False), atol=1e-6)
     np.testing.assert_allclose(pred[1:], predict_batched(est.model, depth[1:]), atol=1e-6)
 
 

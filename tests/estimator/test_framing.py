@@ -104,8 +104,8 @@ def test_a_cloth_framed_estimator_reads_another_camera(tmp_path):
     estimator = ClothStateEstimator.from_checkpoint(save_checkpoint(tmp_path / "m", model))
     boxes = [(0.1, -0.05, 0.15, 0.06)]
     lower = CameraModel.top_down(160, 120, 55.0, (0.0, 0.05, 1.1))
-    seen = estimator.predict(scene_depth(DEFAULT_CAMERA, boxes).numpy())
-    other = estimator.predict(scene_depth(lower, boxes).numpy(), camera=lower)
+    seen = estimator.predict(scene_depth(DEFAULT_CAMERA, boxes).numpy(), fit=False)
+    other = estimator.predict(scene_depth(lower, boxes).numpy(), camera=lower, fit=False)
     assert np.linalg.norm(seen - other, axis=-1).mean() < 0.01  # the same window, so nearly the same mesh
     with pytest.raises(ValueError, match=r"\(120, 160\)"):
         estimator.predict(scene_depth(lower, boxes).numpy())  # without its camera: refused, not misread

@@ -27,7 +27,7 @@ def test_a_smaller_cloth_is_read_at_its_own_size(flat_small):
 
     depth, camera, truth = flat_small
     est = ClothStateEstimator.default()
-    as_is = est.predict(depth, camera)[0]
+    as_is = est.predict(depth, camera, fit=False)[0]
     sized = est.predict(depth, camera, cloth_side=0.3)[0]
     assert np.ptp(sized[:, 0]) == pytest.approx(0.3, abs=0.03)  # the flat cloth's own side
     assert np.ptp(as_is[:, 0]) > 0.4  # read as the checkpoint's 0.5 m cloth

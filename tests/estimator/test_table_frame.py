@@ -55,26 +55,26 @@ def test_a_table_4_mm_higher_gives_the_same_mesh_in_the_tables_frame(estimator):
     edges fall on other pixels of 18 mm), z stays within 1 mm and the mesh moves sideways by less than a
     quarter pixel, where the nominal table misreads the raised table as cloth."""
     clean = render(CAMERA, BOXES)
-    reference = estimator.predict(clean, table="fit")
-    shorter = estimator.predict(clean - np.float32(0.004), table="fit")
+    reference = estimator.predict(clean, table="fit", fit=False)
+    shorter = estimator.predict(clean - np.float32(0.004), table="fit", fit=False)
     assert np.abs(shorter - reference).max() < 1e-3
     raised = render(camera_in_table_frame(CAMERA, np.array([0.0, 0.0, 1.0, 0.004])), BOXES)
     np.testing.assert_allclose(estimator.table_planes(raised)[0], [0.0, 0.0, 1.0, 0.004], atol=2e-4)
-    fitted = estimator.predict(raised, table="fit")
+    fitted = estimator.predict(raised, table="fit", fit=False)
     moved = np.linalg.norm(fitted - reference, axis=-1).mean()
     assert np.abs(fitted - reference)[..., 2].max() < 1e-3 and moved < 5e-3
-    nominal = estimator.predict(raised)
+    nominal = estimator.predict(raised, table="nominal", fit=False)
     assert np.linalg.norm(nominal - reference, axis=-1).mean() > 10 * moved
-    batch = estimator.predict(np.stack([clean, raised]), table="fit")  # each image gets its own fit
+    batch = estimator.predict(np.stack([clean, raised]), table="fit", fit=False)  # each image gets its own fit
     np.testing.assert_allclose(batch, np.concatenate([reference, fitted]), atol=1e-5)
 
 
 def test_the_true_plane_of_a_flat_table_is_the_nominal_table(estimator):
     depth = render(CAMERA, BOXES)
-    nominal = estimator.predict(depth)
-    np.testing.assert_allclose(estimator.predict(depth, table=np.asarray(FLAT_TABLE)), nominal, atol=1e-5)
-    np.testing.assert_allclose(estimator.predict(depth, table="fit"), nominal, atol=1e-4)
-    np.testing.assert_allclose(estimator.predict(depth, camera=CAMERA, table="fit"), nominal, atol=1e-4)
+    nominal = estimator.predict(depth, table="nominal", fit=False)
+    np.testing.assert_allclose(estimator.predict(depth, table=np.asarray(FLAT_TABLE), fit=False), nominal, atol=1e-5)
+    np.testing.assert_allclose(estimator.predict(depth, table="fit", fit=False), nominal, atol=1e-4)
+    np.testing.assert_allclose(estimator.predict(depth, camera=CAMERA, table="fit", fit=False), nominal, atol=1e-4)
     with pytest.raises(ValueError, match="unit vector"):
         estimator.predict(depth, table=np.array([0.0, 0.0, 2.0, 0.0]))
     with pytest.raises(ValueError, match="towards the camera"):
@@ -91,12 +91,12 @@ def test_a_tilted_table_is_read_with_the_tilted_camera_it_implies(estimator):
     seen_by = camera_in_table_frame(CAMERA, plane)
     assert tilt_deg(seen_by) == pytest.approx(4.0)
     depth = render(seen_by, BOXES)
-    fitted = estimator.predict(depth, table="fit")
-    truth = estimator.predict(depth, camera=seen_by)
+    fitted = estimator.predict(depth, table="fit", fit=False)
+    truth = estimator.predict(depth, camera=seen_by, table="nominal", fit=False)
     assert np.abs(fitted - truth).max() < 1e-3
-    straight = estimator.predict(render(CAMERA, BOXES))
+    straight = estimator.predict(render(CAMERA, BOXES), table="nominal", fit=False)
     assert np.linalg.norm(fitted - straight, axis=-1).mean() < 0.01
-    np.testing.assert_allclose(estimator.predict(depth, table=plane), truth, atol=1e-4)
+    np.testing.assert_allclose(estimator.predict(depth, table=plane, fit=False), truth, atol=1e-4)
 
 
 def test_too_little_table_is_a_clear_error(estimator):
@@ -113,7 +113,7 @@ def test_too_little_table_is_a_clear_error(estimator):
     with pytest.raises(TableFitError, match="table='nominal'") as err:
         estimator.predict(depth, table="fit")
     assert "table in view" in str(err.value)
-    assert estimator.predict(depth).shape == (1, 25, 3)  # the nominal table still reads it
+    assert estimator.predict(depth, table="nominal").shape == (1, 25, 3)  # the nominal table still reads it
 
 
 def test_a_camera_framed_checkpoint_reads_only_the_nominal_table(estimator, tmp_path):
