@@ -10,9 +10,11 @@ least squares on its inliers. The plane comes in the frame of the camera it was 
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
-from clothlift.core.camera import CameraModel, table_frame
+from clothlift.core.camera import CameraModel, table_frame, to_table_frame
 
 MIN_TABLE_PIXELS = 200
 """Fewer table pixels than this cannot place the plane: `fit_table_plane` raises."""
@@ -93,3 +95,41 @@ def tilt_deg(camera: CameraModel) -> float:
     """Angle (degrees) between ``camera``'s optical axis and straight down (-z of its frame)."""
     axis = np.asarray(camera.world_from_camera, dtype=np.float64)[:, 2]
     return float(np.degrees(np.arccos(np.clip(-axis[2] / np.linalg.norm(axis), -1.0, 1.0))))
+
+
+def median3(image: np.ndarray) -> np.ndarray:
+    """``image (H, W)`` (m; 0: missing) with each valid pixel the median of the valid pixels of its 3x3
+    neighbourhood: a sensor's speckle and flying pixels out (an outline's corners lose a pixel)."""
+    padded = np.pad(np.where(image > 0, image, np.nan), 1, mode="edge")
+    windows = np.lib.stride_tricks.sliding_window_view(padded, (3, 3)).reshape(*image.shape, 9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-missing windows
+        median = np.nanmedian(windows, axis=-1)
+    return np.where(image > 0, np.nan_to_num(median, nan=0.0), 0.0)
+
+
+def cloth_mask(depth: np.ndarray, camera: CameraModel, plane: np.ndarray, above: float = 0.003,
+               sigmas: float = 4.0) -> tuple[np.ndarray, np.ndarray]:
+    """The pixels of ``depth (H, W)`` (m; 0: missing) that see the cloth, over the table ``plane`` (4,) of the
+    camera's frame, and the depth they were read from.
+
+    A pixel sees the cloth when its point lies more than ``above`` (m) over the table, or more than ``sigmas``
+    times the table's height noise where that is higher (the median absolute deviation x 1.48 of the pixels
+    within 1 cm of the table); on such a noisy image the depth is first filtered with `median3`.
+
+    Returns:
+        ``(mask (H, W) bool, depth (H, W) float64 m)``: the depth as filtered, or as given.
+    """
+    image = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
+    valid = image > 0
+
+    def heights_and_noise(img: np.ndarray) -> tuple[np.ndarray, float]:
+        heights = to_table_frame(camera.backproject(img), plane)[:, 2].reshape(img.shape)
+        floor = heights[valid & (np.abs(heights) < 0.01)]
+        return heights, 1.48 * float(np.median(np.abs(floor - np.median(floor)))) if len(floor) > 50 else 0.0
+
+    heights, noise = heights_and_noise(image)
+    if sigmas * noise > above:
+        image = median3(image)
+        heights, noise = heights_and_noise(image)
+    return valid & (heights > max(above, sigmas * noise)), image

@@ -33,8 +33,9 @@ import math
 import numpy as np
 import torch
 
-from clothlift.core.camera import CameraModel, table_frame, to_table_frame
+from clothlift.core.camera import CameraModel, table_frame
 from clothlift.core.grid import TemplateGraph, grid_faces, grid_symmetries
+from clothlift.core.table import cloth_mask
 
 ArrayLike = np.ndarray | torch.Tensor
 
@@ -228,7 +229,8 @@ def silhouette_errors(pred: ArrayLike, depth: np.ndarray, cameras: list[CameraMo
                       above: float = 0.003) -> np.ndarray:
     """``(B,)`` TRTM's silhouette error, per cent: ``|P XOR O| / |O|`` with ``P`` the pixels whose centres the
     predicted mesh ``(B, V, 3)`` (m, table frame) covers in the camera and ``O`` the pixels of ``depth (B, H, W)``
-    (m; 0: missing) that see a point more than ``above`` (m) over the table. ``cameras``: each sample's camera
+    (m; 0: missing) that see the cloth: a point more than ``above`` (m) over the table, or more than 4 sigmas of
+    the table's noise on a noisy image (`clothlift.core.table.cloth_mask`). ``cameras``: each sample's camera
     as the rig knows it; ``planes`` ``(B, 4)``: the table in the rig's frame (`clothlift.core.camera`)."""
     vertices = pred.detach().cpu().numpy() if isinstance(pred, torch.Tensor) else np.asarray(pred)
     n = math.isqrt(vertices.shape[1])
@@ -237,8 +239,7 @@ def silhouette_errors(pred: ArrayLike, depth: np.ndarray, cameras: list[CameraMo
     for i, (mesh, image, camera, plane) in enumerate(zip(vertices, depth, cameras, planes, strict=True)):
         rotation, translation = table_frame(plane)
         rig_points = mesh.astype(np.float64) @ rotation.T + translation
-        seen = to_table_frame(camera.backproject(image), plane)[:, 2].reshape(image.shape)
-        observed = (image > 0) & (seen > above)
+        observed, _ = cloth_mask(image, camera, plane, above)
         covered = rasterize(camera.project(rig_points)[faces], image.shape)
         out[i] = 100.0 * (covered ^ observed).sum() / max(int(observed.sum()), 1)
     return out

@@ -26,14 +26,16 @@ start threads of its own).
 from __future__ import annotations
 
 import functools
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from clothlift.core.camera import CameraModel
+from clothlift.core.camera import FLAT_TABLE, CameraModel
 from clothlift.core.grid import TemplateGraph
+from clothlift.core.table import cloth_mask
+
+FLAT = np.asarray(FLAT_TABLE, dtype=np.float64)
 
 
 @dataclass(frozen=True)
@@ -48,8 +50,7 @@ class DepthFitConfig:
     """A pixel whose point lies more than this over the table sees the cloth, or more than ``noise_sigmas``
     times the table's noise where that is higher."""
     noise_sigmas: float = 4.0
-    """The cloth threshold in units of the table pixels' height noise (their median absolute deviation x 1.48,
-    the table pixels being those over ``reach`` from the prediction)."""
+    """The cloth threshold in units of the table's height noise (`clothlift.core.table.cloth_mask`)."""
     reach: float = 0.05
     """Observed cloth points further than this (m, in xy) from the prediction are left out (noise, clutter)."""
     points: int = 600
@@ -97,17 +98,6 @@ def _laplacian_array(grid_n: int, edges: np.ndarray) -> np.ndarray:
     return laplacian
 
 
-def median3(image: np.ndarray) -> np.ndarray:
-    """``image (H, W)`` (m; 0: missing) with each valid pixel the median of the valid pixels of its 3x3
-    neighbourhood: a sensor's speckle and flying pixels out (an outline's corners lose a pixel)."""
-    padded = np.pad(np.where(image > 0, image, np.nan), 1, mode="edge")
-    windows = np.lib.stride_tricks.sliding_window_view(padded, (3, 3)).reshape(*image.shape, 9)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-missing windows
-        median = np.nanmedian(windows, axis=-1)
-    return np.where(image > 0, np.nan_to_num(median, nan=0.0), 0.0)
-
-
 def _near(points: np.ndarray, mesh: np.ndarray, reach: float) -> np.ndarray:
     """``(P,)`` bool: which xy ``points (P, 2)`` lie within ``reach`` (m) of a vertex of ``mesh (V, 2)``, tested on
     a grid of ``reach`` cells (a point is near when a vertex is in its cell or the 8 around it, so within
@@ -148,17 +138,11 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
     rng = np.random.default_rng(config.seed)
     out = np.empty_like(vertices)
     for k, (predicted, image) in enumerate(zip(vertices, depth, strict=True)):
+        mask, image = cloth_mask(image, camera, FLAT, config.above, config.noise_sigmas)
         world = camera.backproject(image).astype(np.float64)
         valid = image.ravel() > 0
         near = _near(world[:, :2], predicted[:, :2], config.reach)
-        floor = world[valid & ~near, 2]
-        noise = 1.48 * float(np.median(np.abs(floor - np.median(floor)))) if len(floor) > 50 else 0.0
-        if config.noise_sigmas * noise > config.above:  # a noisy sensor: speckle and flying pixels out first
-            image = median3(image)
-            world = camera.backproject(image).astype(np.float64)
-            floor = world[valid & ~near, 2]
-            noise = 1.48 * float(np.median(np.abs(floor - np.median(floor))))
-        cloth = valid & (world[:, 2] > max(config.above, config.noise_sigmas * noise))
+        cloth = mask.ravel()
         table = (valid & ~cloth).reshape(h, w)
         observed = world[cloth & near]
         if len(observed) == 0:

@@ -129,3 +129,18 @@ def test_a_camera_framed_checkpoint_reads_only_the_nominal_table(estimator, tmp_
     for table in ("fit", np.asarray(FLAT_TABLE)):
         with pytest.raises(ValueError, match="framing 'camera'.*table='nominal'"):
             camera_framed.predict(depth, table=table)
+
+
+def test_the_cloth_mask_ignores_a_noisy_tables_speckle():
+    from clothlift.core.table import cloth_mask
+
+    camera = CameraModel.top_down(96, 96, 45.0, (0.0, 0.0, 1.4))
+    clean = np.full((96, 96), 1.4)
+    clean[40:56, 40:56] = 1.4 - 0.02  # a 2 cm high patch
+    truth = clean < 1.39
+    mask, _ = cloth_mask(clean, camera, np.asarray(FLAT_TABLE))
+    np.testing.assert_array_equal(mask, truth)
+    noisy = clean + np.random.default_rng(0).normal(0.0, 0.003, clean.shape)  # 3 mm: a third over 3 mm
+    mask, filtered = cloth_mask(noisy, camera, np.asarray(FLAT_TABLE))
+    assert (mask & ~truth).sum() < 0.005 * (~truth).sum() and mask[truth].mean() > 0.95
+    assert np.abs(filtered - clean).std() < np.abs(noisy - clean).std()
