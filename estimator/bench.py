@@ -9,7 +9,10 @@ repeats after warm-up, the batch-1 calls of all models of a preset taking turns 
 ``gat_global_default_*`` (the GAT with the thesis' node input, the image feature only),
 ``gat_camera_default_*`` (the GAT on the whole camera image instead of the cloth-centred height map) and
 ``{default}_over_{arch}_{preset}_batch1_latency_ratio`` for every other arch, e.g.
-``gat_over_mlp_default_batch1_latency_ratio`` (a ratio from one run, comparable across CPUs).
+``gat_over_mlp_default_batch1_latency_ratio`` (a ratio from one run, comparable across CPUs). The shipped
+checkpoint's `ClothStateEstimator.predict` at batch 1 and one torch thread, without the fit to the depth, with
+it and as by default (`time_predict`): ``predict_{plain,fit,default}_batch1_ms`` / ``_hz`` and
+``predict_fit_over_plain_batch1_latency_ratio``.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import os
 import time
 from typing import Any
 
+import numpy as np
 import torch
 
 from clothlift.core.machine import machine_info
@@ -81,6 +85,48 @@ def time_models(variants: dict[str, tuple[str, dict[str, Any]]], preset: str, de
     return result
 
 
+def heap_depth(camera: Any, seed: int = 0) -> np.ndarray:
+    """``(H, W)`` float32 m: ``camera``'s view of a table at z = 0 with a wavy 0.35 m heap up to 8 cm high on it
+    (a stand-in for a crumpled cloth, for timing)."""
+    rng = np.random.default_rng(seed)
+    points = camera.backproject(np.full(camera.image_size, float(camera.position[2]), dtype=np.float32))
+    x, y = points[:, 0], points[:, 1]
+    inside = (np.abs(x) < 0.175) & (np.abs(y) < 0.175)
+    phase = rng.uniform(0, 2 * np.pi, 2)
+    height = np.where(inside, 0.04 + 0.04 * np.sin(18 * x + phase[0]) * np.cos(14 * y + phase[1]), 0.0)
+    return (float(camera.position[2]) - np.clip(height, 0.0, None)).reshape(camera.image_size).astype(np.float32)
+
+
+def time_predict(repeats: int = 50) -> dict[str, float]:
+    """Batch-1 ``ClothStateEstimator.predict`` of the shipped GAT on `heap_depth`, without the fit to the depth
+    (``fit=False``, the nominal table), with it, and as by default (the fitted table and the fit), the calls
+    taking turns (one torch thread): ``predict_{plain,fit,default}_batch1_ms`` / ``_hz`` and
+    ``predict_fit_over_plain_batch1_latency_ratio``."""
+    from estimator.inference.state_estimator import ClothStateEstimator
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        est = ClothStateEstimator.default()
+        depth = heap_depth(est.camera)
+        calls = {"plain": lambda: est.predict(depth, table="nominal", fit=False),
+                 "fit": lambda: est.predict(depth, table="nominal"), "default": lambda: est.predict(depth)}
+        for call in calls.values():
+            call()
+        times: dict[str, list[float]] = {name: [] for name in calls}
+        for _ in range(repeats):
+            for name, call in calls.items():
+                times[name].append(_seconds(call))
+    finally:
+        torch.set_num_threads(threads)
+    out: dict[str, float] = {}
+    for name, values in times.items():
+        median = float(np.median(values))
+        out[f"predict_{name}_batch1_ms"], out[f"predict_{name}_batch1_hz"] = median * 1e3, 1.0 / median
+    out["predict_fit_over_plain_batch1_latency_ratio"] = out["predict_fit_batch1_ms"] / out["predict_plain_batch1_ms"]
+    return out
+
+
 def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32, thesis_batch: int = 8,
                     thesis: bool = True, cuda: bool | None = None) -> dict[str, Any]:
     """Time every architecture at the default and thesis presets (`ABLATIONS` at the default only).
@@ -100,6 +146,7 @@ def bench_estimator(repeats: int = 50, thesis_repeats: int = 5, batch: int = 32,
     cuda = torch.cuda.is_available() if cuda is None else cuda
     result: dict[str, Any] = {"machine": machine_info("cuda" if cuda else "cpu"),
                               "omp_num_threads": os.environ.get("OMP_NUM_THREADS")}
+    result.update(time_predict(repeats))
     runs = [("default", repeats, batch)] + ([("thesis", thesis_repeats, thesis_batch)] if thesis else [])
     devices = ["cpu"] + (["cuda"] if cuda else [])
     for device in devices:
