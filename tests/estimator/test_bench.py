@@ -9,3 +9,6 @@ def test_bench_reports_the_real_time_key():
         assert result[f"{arch}_default_weights_mb"] < 25
     ratio = result["gat_over_mlp_default_batch1_latency_ratio"]
     assert ratio == result["gat_default_batch1_ms"] / result["mlp_default_batch1_ms"]
+    assert result["predict_fit_batch1_ms"] > 0 and result["predict_default_batch1_hz"] > 0
+    assert result["predict_fit_over_plain_batch1_latency_ratio"] == (result["predict_fit_batch1_ms"]
+                                                                     / result["predict_plain_batch1_ms"])
