@@ -10,8 +10,9 @@ Targets, each a vertex position (m) with a weight:
   ``layer`` (the top layer), moves along its camera ray to one cloth radius behind the surface (vertex centres
   lie a radius under the top of the layer they belong to); vertices further behind are hidden layers and get
   no target;
-- **outline**: a vertex whose pixel sees bare table moves to the nearest observed cloth point (less the
-  radius in z), so the outline shrinks to the observed one;
+- **outline**: a vertex whose pixel sees bare table, further than ``coverage_gap`` from every observed cloth
+  point (the observed outline lies up to a pixel inside the true one), moves to the nearest observed cloth
+  point (less the radius in z), so the outline shrinks to the observed one;
 - **coverage**: each observed cloth point (``points`` drawn from the image) pulls its nearest vertex, so the
   outline grows over observed cloth no vertex covers.
 
@@ -62,7 +63,8 @@ class DepthFitConfig:
     coverage_weight: float = 4.0
     """Weight of a coverage target (a vertex pulled by several points: their mean, the weight once)."""
     coverage_gap: float = 0.01
-    """A point pulls its nearest vertex only when it lies more than this (m, in xy) from it."""
+    """A point pulls its nearest vertex, and a vertex over bare table moves to its nearest point, only when the
+    two lie more than this (m, in xy) apart."""
     smooth: float = 1.0
     """Weight of keeping the prediction's edge vectors."""
     prior: float = 0.01
@@ -170,6 +172,8 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
             weight[top] = config.surface_weight
             dx, dy = x[:, None, 0] - observed[None, :, 0], x[:, None, 1] - observed[None, :, 1]
             gaps = dx * dx + dy * dy  # (V, P) squared distances in xy
+            # off the outline by more than the pixels' own reach: the mask's edge lies up to a pixel inside
+            bare &= gaps.min(axis=1) > config.coverage_gap ** 2
             if bare.any():
                 nearest = observed[gaps[bare].argmin(axis=1)]
                 target[bare] = nearest - np.array([0.0, 0.0, radius])

@@ -83,10 +83,12 @@ def test_a_mirrored_view_is_an_isometry_with_the_labels_kept():
     np.testing.assert_allclose(w[:, 2], v[:, 2])
 
 
-@pytest.mark.skipif(not (COMMITTED_STORE / "states.json").exists(), reason="no committed state store")
-def test_the_committed_store_re_simulates_from_its_seed_within_1_mm():
-    index = read_states_index(COMMITTED_STORE)
-    states = open_states(COMMITTED_STORE)
+@pytest.mark.parametrize("store", [COMMITTED_STORE, COMMITTED_STORE.with_name("varied")], ids=lambda p: p.name)
+def test_the_committed_store_re_simulates_from_its_seed_within_1_mm(store):
+    if not (store / "states.json").exists():
+        pytest.skip(f"no committed state store {store.name}")
+    index = read_states_index(store)
+    states = open_states(store)
     config = generator_from_dict(index["generator"])
     sim = ClothSim(config.scene)
     camera = DepthCamera(sim.model, config.scene.camera)
