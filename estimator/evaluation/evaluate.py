@@ -2,7 +2,7 @@
 
 Each sample is read as it was recorded (`load_views`): with its own camera where it records one that is not the
 checkpoint's training camera, with its cloth side where that is not the checkpoint's, and on a table chosen by
-``table`` (`TABLE_MODES`):
+``table`` (`READ_TABLES`):
 
 - ``"nominal"``: the rig's assumption, the table top at z = 0 of the frame the camera's pose is given in; the
   table plane a view records is not used for the prediction. The prediction is in that (the rig's) frame and is
@@ -41,7 +41,7 @@ from clothlift.core.table import TableFitError, camera_in_table_frame
 from estimator.dataset.occlusion import SHAPES, drop_pixels, occlude
 from estimator.evaluation.metrics import edge_strain, per_vertex_error_sym, silhouette_errors, summary
 from estimator.inference.refine import RefineConfig, refine_to_depth
-from estimator.inference.state_estimator import TABLE_MODES, ClothStateEstimator, predict_batched
+from estimator.inference.state_estimator import READ_TABLES, ClothStateEstimator, predict_batched
 
 LEVELS = (0.0, 0.10, 0.25, 0.40)
 MISSING_SHARES = (0.03, 0.10)
@@ -163,8 +163,8 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
         image's fitted table frame (``"fit"``); the fitted planes ``(N, 4)`` in the rig's frame (None with
         ``"nominal"``); the number of images whose fit failed (read on the nominal table, plane ``(0, 0, 1, 0)``).
     """
-    if table not in TABLE_MODES:
-        raise ValueError(f"table must be one of {TABLE_MODES}, got {table!r}")
+    if table not in READ_TABLES:
+        raise ValueError(f"table must be one of {READ_TABLES}, got {table!r}")
     pred = np.empty((len(depth), est.grid_n ** 2, 3), dtype=np.float32)
     planes = np.tile(np.asarray(FLAT_TABLE, dtype=np.float64), (len(depth), 1)) if table == "fit" else None
     failures = 0
@@ -295,8 +295,8 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         top-level metrics are unoccluded
         (`estimator.evaluation.metrics`).
     """
-    if table not in TABLE_MODES:
-        raise ValueError(f"table must be one of {TABLE_MODES}, got {table!r}")
+    if table not in READ_TABLES:
+        raise ValueError(f"table must be one of {READ_TABLES}, got {table!r}")
     t0 = time.perf_counter()
     depth, vertices, manifest = load_split(data_dir, split, max_samples)
     est = open_for_data(checkpoint, manifest, depth, data_dir).to(device)

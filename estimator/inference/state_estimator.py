@@ -25,6 +25,8 @@ from estimator.network.model import EstimatorModel
 TableSpec = str | np.ndarray
 """The ``table=`` of `ClothStateEstimator.predict`: ``"nominal"``, ``"fit"`` or a plane ``(4,)`` / ``(B, 4)``."""
 TABLE_MODES = ("auto", "nominal", "fit")
+READ_TABLES = TABLE_MODES[1:]
+"""The two tables an image is read on (``"auto"`` picks one of them): what evaluation compares."""
 
 DEFAULT_CHECKPOINT = Path(str(files("clothlift.assets") / "estimator_gat.safetensors"))
 """The shipped GAT checkpoint (the repository's ``assets/``, installed as ``clothlift.assets``)."""

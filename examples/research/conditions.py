@@ -54,7 +54,7 @@ from clothlift.core.camera import FLAT_TABLE, CameraModel, rotation_between
 from clothlift.core.storage import open_dataset
 from clothlift.core.table import camera_in_table_frame
 from estimator.evaluation.evaluate import evaluate
-from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, TABLE_MODES
+from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, READ_TABLES
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from table_frame import OFFSETS  # noqa: E402
@@ -215,7 +215,7 @@ def main() -> None:
 
     clean: dict[str, dict[str, Any]] = {}
     for name, path, extra in rows:
-        for table in TABLE_MODES:
+        for table in READ_TABLES:
             started = time.perf_counter()
             row = {"condition": name, "table": table, "depth_fit": args.depth_fit, "data": str(path), **extra,
                    **score(args.checkpoint, path, table, args.depth_fit)}
