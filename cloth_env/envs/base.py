@@ -95,8 +95,9 @@ class ClothEnv(gym.Env):
     | ``render_width``    | int             | 256               | ``render()`` image width (pixels)                  |
     | ``render_height``   | int             | 256               | ``render()`` image height (pixels)                 |
     | ``torch_threads``   | int or None     | 1                 | torch threads of the estimator (process-wide)      |
-    | ``depth_fit``       | bool            | True              | ``mesh_estimated``: fit the estimate to the depth  |
-    |                     |                 |                   | (`estimator.inference.depth_fit`)                  |
+    | ``depth_fit``       | bool            | False             | ``mesh_estimated``: fit the estimate to the depth  |
+    |                     |                 |                   | (`estimator.inference.depth_fit`; it costs the     |
+    |                     |                 |                   | scripted fold 0.12 of score: docs/results.md)      |
     | ``depth_model``     | str, float,     | None              | the depth sensor (`clothlift.core.sensor`): None,  |
     |                     | dict or None    |                   | "sensor" (noise growing with distance, 1 mm steps, |
     |                     |                 |                   | lost and flying pixels at edges, holes), a dict of |
@@ -131,7 +132,7 @@ class ClothEnv(gym.Env):
                  start_yaw: bool = True, start_generator: GeneratorConfig | None = None,
                  render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1,
                  depth_noise_std: float = 0.0, material: MaterialOption = None, cloth_side: SideOption = None,
-                 depth_model: str | float | dict[str, Any] | DepthModel | None = None, depth_fit: bool = True):
+                 depth_model: str | float | dict[str, Any] | DepthModel | None = None, depth_fit: bool = False):
         self.task = type(self).task_spec()
         """The registered task of this class (`cloth_env.tasks.TaskSpec`), or None for an unregistered one."""
         obs_mode = obs_mode or (self.task.obs_mode if self.task else DEFAULT_OBS_MODE)

@@ -38,7 +38,7 @@ class EstimatorAdapter:
 
     def __init__(self, checkpoint: str | os.PathLike | None, grid_n: int, image_size: tuple[int, int],
                  cloth_side: float, torch_threads: int | None = 1, camera: CameraModel | None = None,
-                 fit: bool = True):
+                 fit: bool = False):
         from estimator.inference.state_estimator import DEFAULT_CHECKPOINT
         from estimator.network.checkpoint import check_fits, checkpoint_paths, read_checkpoint_config
 

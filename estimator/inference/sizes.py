@@ -22,7 +22,7 @@ def size_factor(cloth_side: float, reference_side: float) -> float:
     """``reference_side / cloth_side``, the scale that makes a cloth of ``cloth_side`` (m) the checkpoint's;
     ValueError for a side outside `SIDE_RANGE`."""
     side = float(cloth_side)
-    if not SIDE_RANGE[0] <= side <= SIDE_RANGE[1]:
+    if not SIDE_RANGE[0] - 1e-6 <= side <= SIDE_RANGE[1] + 1e-6:  # sides stored as float32 round off
         raise ValueError(f"cloth_side {side:g} m is outside {SIDE_RANGE[0]:g} to {SIDE_RANGE[1]:g} m, the square "
                          "cloths the estimator reads (rectangles are not supported)")
     return float(reference_side) / side

@@ -108,7 +108,8 @@ def check_compatible(config: ModelConfig, *, grid_n: int | None = None,
         h, w = config.image_size
         problems.append(f"{source} takes {h}x{w} depth images but {target} has "
                         f"{image_size[0]}x{image_size[1]}")
-    any_side = config.framing == "cloth" and cloth_side is not None and SIDE_RANGE[0] <= cloth_side <= SIDE_RANGE[1]
+    any_side = (config.framing == "cloth" and cloth_side is not None
+                and SIDE_RANGE[0] - 1e-6 <= cloth_side <= SIDE_RANGE[1] + 1e-6)
     if cloth_side is not None and not any_side and not math.isclose(cloth_side, config.cloth_side, abs_tol=1e-6):
         problems.append(f"{source} was trained on a {config.cloth_side} m cloth but {target} has a "
                         f"{cloth_side} m cloth (framing 'cloth' checkpoints read sides of {SIDE_RANGE[0]:g} to "
