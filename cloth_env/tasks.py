@@ -48,6 +48,8 @@ class TaskSpec:
             (default) the default action mode on true meshes. ``bench_prefix`` starts their keys
             (``"{bench_prefix}{action_mode}_{obs_mode}_steps_per_s"``; default ``"{name}_"``).
         max_episode_steps: gymnasium's step limit (the horizon of step-wise action modes).
+        depth_fit: whether ``mesh_estimated`` fits the estimate to the depth by default (the environments'
+            ``depth_fit``): it helps the scripted flatten and hurts the scripted fold (`docs/results.md`).
     """
 
     id: str
@@ -61,6 +63,7 @@ class TaskSpec:
     bench_all_modes: bool = False
     bench_prefix: str | None = None
     max_episode_steps: int = 200
+    depth_fit: bool = False
 
     @property
     def default_action_mode(self) -> str:
@@ -152,7 +155,7 @@ register_task(TaskSpec(
 register_task(TaskSpec(
     id="ClothFlatten-v0", entry_point="cloth_env.envs.cloth_flatten:ClothFlattenEnv", name="flatten",
     action_modes=("pick_place", "picker"), scripted_policy="cloth_env.envs.policies:FlattenPolicy",
-    score="coverage"))
+    score="coverage", depth_fit=True))
 register_task(TaskSpec(
     id="ClothFold-v0", entry_point="cloth_env.envs.cloth_fold:ClothFoldEnv", name="fold",
     action_modes=("dual_pick_place", "pick_place", "picker"), scripted_policy="cloth_env.envs.policies:FoldPolicy",
