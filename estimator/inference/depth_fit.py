@@ -159,8 +159,8 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
             local = camera.camera_frame(x)
             z = local[:, 2]
             uv = camera.project(x)
-            col = np.clip(np.nan_to_num(uv[:, 0], nan=-1).astype(int), -1, w)
-            row = np.clip(np.nan_to_num(uv[:, 1], nan=-1).astype(int), -1, h)
+            pixel = np.floor(np.nan_to_num(uv, nan=-1.0)).astype(np.int64)  # behind the camera: off the image
+            col, row = np.clip(pixel[:, 0], -1, w), np.clip(pixel[:, 1], -1, h)
             inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
             seen = np.zeros(len(x))
             seen[inside] = surface[row[inside], col[inside]]
