@@ -4,12 +4,11 @@ import json
 
 import numpy as np
 import pytest
-import torch
+from box_scene import box_depth
 from PIL import Image
 
 from clothlift.cli import main
 from clothlift.core.camera import DEFAULT_CAMERA, CameraModel
-from estimator.network.framing import pixel_rays
 
 BOXES = [(0.05, -0.03, 0.14, 0.04), (0.0, 0.04, 0.07, 0.1), (-0.08, -0.1, 0.06, 0.02)]
 """A stand-in cloth: flat-topped squares ``(x, y, half side, height)`` (m) on the table."""
@@ -17,15 +16,7 @@ BOXES = [(0.05, -0.03, 0.14, 0.04), (0.0, 0.04, 0.07, 0.1), (-0.08, -0.1, 0.06, 
 
 def scene_depth(camera: CameraModel, table: float = 0.0) -> np.ndarray:
     """Planar depth ``(H, W)`` float32 (m) of `BOXES` on a table top at z = ``table`` (m)."""
-    rays, origin = pixel_rays(torch.tensor(camera.normalized_projection(), dtype=torch.float32), camera.height,
-                              camera.width)
-    depth = (table - origin[2]) / rays[:, 2]
-    for x, y, half, height in BOXES:
-        d = (table + height - origin[2]) / rays[:, 2]
-        hit = origin + d[:, None] * rays
-        inside = ((hit[:, 0] - x).abs() <= half) & ((hit[:, 1] - y).abs() <= half)
-        depth = torch.where(inside, torch.minimum(depth, d), depth)
-    return depth.reshape(camera.height, camera.width).numpy().astype(np.float32)
+    return box_depth(camera, BOXES, table).numpy()
 
 
 @pytest.fixture(scope="module")

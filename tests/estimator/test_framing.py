@@ -3,26 +3,14 @@
 import numpy as np
 import pytest
 import torch
+from box_scene import box_depth
 
 from clothlift.core.camera import DEFAULT_CAMERA, CameraModel
 from estimator.network.config import preset_config
-from estimator.network.framing import ClothWindow, pixel_rays
+from estimator.network.framing import ClothWindow
 from estimator.network.model import build_model
 
 SIDE, CELLS = 0.8, 64
-
-
-def scene_depth(camera: CameraModel, boxes: list[tuple[float, float, float, float]]) -> torch.Tensor:
-    """Planar depth ``(H, W)`` of the table (z = 0) with flat-topped squares ``(x, y, half_side, height)``."""
-    projection = torch.tensor(camera.normalized_projection(), dtype=torch.float32)
-    rays, origin = pixel_rays(projection, camera.height, camera.width)
-    depth = (0.0 - origin[2]) / rays[:, 2]
-    for x, y, half, height in boxes:
-        d = (height - origin[2]) / rays[:, 2]
-        hit = origin + d[:, None] * rays
-        inside = ((hit[:, 0] - x).abs() <= half) & ((hit[:, 1] - y).abs() <= half)
-        depth = torch.where(inside, torch.minimum(depth, d), depth)
-    return depth.reshape(camera.height, camera.width)
 
 
 def window_for(camera: CameraModel) -> ClothWindow:
@@ -31,7 +19,7 @@ def window_for(camera: CameraModel) -> ClothWindow:
 
 def test_the_window_is_centred_on_the_cloth_and_holds_its_heights():
     window = window_for(DEFAULT_CAMERA)
-    depth = scene_depth(DEFAULT_CAMERA, [(0.12, -0.05, 0.15, 0.05)])
+    depth = box_depth(DEFAULT_CAMERA, [(0.12, -0.05, 0.15, 0.05)])
     grid, centre = window(depth[None])
     np.testing.assert_allclose(centre[0].numpy(), [0.12, -0.05], atol=0.01)
     filled = grid[0, 0] > 0
@@ -44,8 +32,8 @@ def test_the_window_is_centred_on_the_cloth_and_holds_its_heights():
 
 def test_an_arm_above_the_band_and_missing_pixels_do_not_move_the_window():
     window = window_for(DEFAULT_CAMERA)
-    clean = scene_depth(DEFAULT_CAMERA, [(0.0, 0.0, 0.15, 0.05)])
-    armed = scene_depth(DEFAULT_CAMERA, [(0.0, 0.0, 0.15, 0.05), (0.3, 0.1, 0.05, 0.6)])
+    clean = box_depth(DEFAULT_CAMERA, [(0.0, 0.0, 0.15, 0.05)])
+    armed = box_depth(DEFAULT_CAMERA, [(0.0, 0.0, 0.15, 0.05), (0.3, 0.1, 0.05, 0.6)])
     holed = clean.clone()
     holed[62:66, :] = 0.0  # a band of missing pixels across the middle
     holed[10, 10] = float("nan")
@@ -57,14 +45,14 @@ def test_an_arm_above_the_band_and_missing_pixels_do_not_move_the_window():
 def test_another_camera_gives_the_same_window():
     lower = CameraModel.top_down(256, 256, 50.0, (0.05, 0.0, 1.0))
     boxes = [(0.1, 0.1, 0.12, 0.04), (0.0, 0.05, 0.05, 0.1)]
-    a, ca = window_for(DEFAULT_CAMERA)(scene_depth(DEFAULT_CAMERA, boxes)[None])
-    b, cb = window_for(DEFAULT_CAMERA)(scene_depth(lower, boxes)[None],
+    a, ca = window_for(DEFAULT_CAMERA)(box_depth(DEFAULT_CAMERA, boxes)[None])
+    b, cb = window_for(DEFAULT_CAMERA)(box_depth(lower, boxes)[None],
                                        torch.tensor(lower.normalized_projection(), dtype=torch.float32))
     np.testing.assert_allclose(ca.numpy(), cb.numpy(), atol=0.01)
     overlap = ((a > 0) & (b > 0)).float().sum() / ((a > 0) | (b > 0)).float().sum()
     assert overlap.item() > 0.85
     with pytest.raises(ValueError, match="pass that camera's projection"):
-        window_for(DEFAULT_CAMERA)(scene_depth(lower, boxes)[None])
+        window_for(DEFAULT_CAMERA)(box_depth(lower, boxes)[None])
 
 
 @pytest.mark.parametrize("arch", ["gat", "mlp"])
@@ -74,7 +62,7 @@ def test_an_untrained_cloth_framed_model_puts_the_flat_template_on_the_cloth(arc
                            image_height=DEFAULT_CAMERA.height, image_width=DEFAULT_CAMERA.width)
     model = build_model(config).eval()
     assert model.fill_value == 0.0  # an erased pixel is a missing one
-    depth = scene_depth(DEFAULT_CAMERA, [(-0.1, 0.2, 0.2, 0.03)])[None]
+    depth = box_depth(DEFAULT_CAMERA, [(-0.1, 0.2, 0.2, 0.03)])[None]
     with torch.no_grad():
         out = model(depth)
     template = torch.from_numpy(model.template.vertices)
@@ -84,7 +72,7 @@ def test_an_untrained_cloth_framed_model_puts_the_flat_template_on_the_cloth(arc
         assert out.shape == (1, 25, 3)
         moved = build_model(config).eval()
         moved.load_state_dict(model.state_dict())
-        shifted = scene_depth(DEFAULT_CAMERA, [(0.0, 0.2, 0.2, 0.03)])[None]
+        shifted = box_depth(DEFAULT_CAMERA, [(0.0, 0.2, 0.2, 0.03)])[None]
         with torch.no_grad():  # the same cloth 10 cm further: the same mesh 10 cm further
             delta = (moved(shifted) - out)[0].mean(0).numpy()
         np.testing.assert_allclose(delta, [0.1, 0.0, 0.0], atol=0.015)
@@ -104,12 +92,12 @@ def test_a_cloth_framed_estimator_reads_another_camera(tmp_path):
     estimator = ClothStateEstimator.from_checkpoint(save_checkpoint(tmp_path / "m", model))
     boxes = [(0.1, -0.05, 0.15, 0.06)]
     lower = CameraModel.top_down(160, 120, 55.0, (0.0, 0.05, 1.1))
-    seen = estimator.predict(scene_depth(DEFAULT_CAMERA, boxes).numpy(), fit=False)
-    other = estimator.predict(scene_depth(lower, boxes).numpy(), camera=lower, fit=False)
+    seen = estimator.predict(box_depth(DEFAULT_CAMERA, boxes).numpy(), fit=False)
+    other = estimator.predict(box_depth(lower, boxes).numpy(), camera=lower, fit=False)
     assert np.linalg.norm(seen - other, axis=-1).mean() < 0.01  # the same window, so nearly the same mesh
     with pytest.raises(ValueError, match=r"\(120, 160\)"):
-        estimator.predict(scene_depth(lower, boxes).numpy())  # without its camera: refused, not misread
+        estimator.predict(box_depth(lower, boxes).numpy())  # without its camera: refused, not misread
     camera_framed = ClothStateEstimator.from_checkpoint(
         save_checkpoint(tmp_path / "c", build_model(config.replace(framing="camera", pixel_projection=None))))
     with pytest.raises(ValueError, match="framing 'cloth'"):
-        camera_framed.predict(scene_depth(lower, boxes).numpy(), camera=lower)
+        camera_framed.predict(box_depth(lower, boxes).numpy(), camera=lower)

@@ -4,6 +4,7 @@ the table, a given plane is the nominal table when it is z = 0, and too little t
 import numpy as np
 import pytest
 import torch
+from box_scene import box_depth
 
 from clothlift.core.camera import FLAT_TABLE, CameraModel
 from clothlift.core.table import TableFitError, camera_in_table_frame, tilt_deg
@@ -13,20 +14,6 @@ CAMERA = CameraModel.top_down(64, 64, 45.0, (0.0, 0.0, 1.4))
 """The training camera of the test model: the default scene's, at 64x64 pixels."""
 BOXES = [(0.08, -0.05, 0.16, 0.03), (0.0, 0.04, 0.07, 0.08), (-0.12, -0.1, 0.05, 0.015)]
 """A stand-in cloth: flat-topped squares ``(x, y, half side, height)`` (m) on the table."""
-
-
-def render(camera: CameraModel, boxes: list[tuple[float, float, float, float]]) -> np.ndarray:
-    """Planar depth ``(H, W)`` float32 (m) of the table top z = 0 with ``boxes``, seen by ``camera`` (its pose in
-    the table's frame)."""
-    projection = torch.tensor(camera.normalized_projection(), dtype=torch.float32)
-    rays, origin = pixel_rays(projection, camera.height, camera.width)
-    depth = (0.0 - origin[2]) / rays[:, 2]
-    for x, y, half, height in boxes:
-        d = (height - origin[2]) / rays[:, 2]
-        hit = origin + d[:, None] * rays
-        inside = ((hit[:, 0] - x).abs() <= half) & ((hit[:, 1] - y).abs() <= half)
-        depth = torch.where(inside, torch.minimum(depth, d), depth)
-    return depth.reshape(camera.height, camera.width).numpy().astype(np.float32)
 
 
 @pytest.fixture(scope="module")
@@ -54,11 +41,11 @@ def test_a_table_4_mm_higher_gives_the_same_mesh_in_the_tables_frame(estimator):
     the true table within 1 mm. Rendered as it is (in the table's frame the camera is 4 mm lower, so the boxes'
     edges fall on other pixels of 18 mm), z stays within 1 mm and the mesh moves sideways by less than a
     quarter pixel, where the nominal table misreads the raised table as cloth."""
-    clean = render(CAMERA, BOXES)
+    clean = box_depth(CAMERA, BOXES).numpy()
     reference = estimator.predict(clean, table="fit", fit=False)
     shorter = estimator.predict(clean - np.float32(0.004), table="fit", fit=False)
     assert np.abs(shorter - reference).max() < 1e-3
-    raised = render(camera_in_table_frame(CAMERA, np.array([0.0, 0.0, 1.0, 0.004])), BOXES)
+    raised = box_depth(camera_in_table_frame(CAMERA, np.array([0.0, 0.0, 1.0, 0.004])), BOXES).numpy()
     np.testing.assert_allclose(estimator.table_planes(raised)[0], [0.0, 0.0, 1.0, 0.004], atol=2e-4)
     fitted = estimator.predict(raised, table="fit", fit=False)
     moved = np.linalg.norm(fitted - reference, axis=-1).mean()
@@ -70,7 +57,7 @@ def test_a_table_4_mm_higher_gives_the_same_mesh_in_the_tables_frame(estimator):
 
 
 def test_the_true_plane_of_a_flat_table_is_the_nominal_table(estimator):
-    depth = render(CAMERA, BOXES)
+    depth = box_depth(CAMERA, BOXES).numpy()
     nominal = estimator.predict(depth, table="nominal", fit=False)
     np.testing.assert_allclose(estimator.predict(depth, table=np.asarray(FLAT_TABLE), fit=False), nominal, atol=1e-5)
     np.testing.assert_allclose(estimator.predict(depth, table="fit", fit=False), nominal, atol=1e-4)
@@ -90,11 +77,11 @@ def test_a_tilted_table_is_read_with_the_tilted_camera_it_implies(estimator):
     plane = np.array([*normal, 0.006])
     seen_by = camera_in_table_frame(CAMERA, plane)
     assert tilt_deg(seen_by) == pytest.approx(4.0)
-    depth = render(seen_by, BOXES)
+    depth = box_depth(seen_by, BOXES).numpy()
     fitted = estimator.predict(depth, table="fit", fit=False)
     truth = estimator.predict(depth, camera=seen_by, table="nominal", fit=False)
     assert np.abs(fitted - truth).max() < 1e-3
-    straight = estimator.predict(render(CAMERA, BOXES), table="nominal", fit=False)
+    straight = estimator.predict(box_depth(CAMERA, BOXES).numpy(), table="nominal", fit=False)
     assert np.linalg.norm(fitted - straight, axis=-1).mean() < 0.01
     np.testing.assert_allclose(estimator.predict(depth, table=plane, fit=False), truth, atol=1e-4)
 
@@ -124,7 +111,7 @@ def test_a_camera_framed_checkpoint_reads_only_the_nominal_table(estimator, tmp_
     config = estimator.config.replace(framing="camera", pixel_projection=None)
     camera_framed = ClothStateEstimator.from_checkpoint(save_checkpoint(tmp_path / "c", build_model(config),
                                                                         {"camera": CAMERA.to_dict()}))
-    depth = render(CAMERA, BOXES)
+    depth = box_depth(CAMERA, BOXES).numpy()
     assert camera_framed.predict(depth).shape == (1, 25, 3)
     for table in ("fit", np.asarray(FLAT_TABLE)):
         with pytest.raises(ValueError, match="framing 'camera'.*table='nominal'"):
