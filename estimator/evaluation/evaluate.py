@@ -310,8 +310,6 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     labels = scored_labels(vertices, views, table)
 
     def predicted(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, int]:
-        if table == "nominal" and all(c is None and s is None for c, s, _ in groups) and not depth_fit:
-            return predict_batched(est.model, x, batch_size, device), None, 0
         return predict_views(est, x, views, table, batch_size, device, depth_fit)
 
     pred, fitted, failures = predicted(depth)
