@@ -52,14 +52,28 @@ def _train(args: argparse.Namespace) -> int:
              "resample_loss_weight": args.resample_loss_weight, "edge_loss_weight": args.edge_loss_weight,
              "keypoint_loss_weight": args.keypoint_loss_weight,
              "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
-             "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads}
-    config = TrainConfig(data=args.data, out=args.out, arch=args.arch, preset=args.preset,
+             "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads,
+             "sensor_prob": args.sensor_prob, "init_weights": args.init_weights,
+             "hold_out_bending": _bending_band(args.hold_out_bending) if args.hold_out_bending else None}
+    data = args.data[0] if len(args.data) == 1 else tuple(args.data)
+    config = TrainConfig(data=data, out=args.out, arch=args.arch, preset=args.preset,
                          model_overrides=overrides, bf16=args.bf16, canonical_labels=args.canonical_labels,
                          symmetric_loss=args.symmetric_loss, resume=args.resume,
                          progress=not args.no_progress, **{k: v for k, v in given.items() if v is not None})
     path = train(config)
     print(path)
     return 0
+
+
+def _bending_band(text: str) -> tuple[float, float]:
+    """``"LOW:HIGH"`` bending rigidity (N m) -> ``(low, high)``; ValueError saying the form otherwise."""
+    try:
+        low, high = (float(v) for v in text.split(":"))
+    except ValueError as err:
+        raise ValueError(f"--hold-out-bending expects LOW:HIGH in N m, e.g. 2.5e-4:1e-3, got {text!r}") from err
+    if not 0 <= low <= high:
+        raise ValueError(f"--hold-out-bending expects 0 <= LOW <= HIGH, got {text!r}")
+    return low, high
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -99,7 +113,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     """Add ``train`` and ``evaluate`` to the ``clothlift`` CLI's subparsers (each sets ``func``)."""
     p = subparsers.add_parser("train", help="train the depth -> mesh estimator (GAT or MLP baseline)",
                               formatter_class=HelpFormatter)
-    p.add_argument("--data", required=True, help="dataset directory from `clothlift generate`")
+    p.add_argument("--data", required=True, nargs="+", metavar="DIR",
+                   help="dataset directory from `clothlift generate` or `clothlift render`, or several, trained on "
+                        "together")
     p.add_argument("--arch", choices=ARCHS, default=DEFAULT_ARCH,
                    help="architecture of the head: the template-mesh GAT or the MLP baseline")
     p.add_argument("--model", dest="arch", choices=ARCHS, action=_DeprecatedName, new_name="--arch", default=None,
@@ -135,6 +151,15 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--missing-prob", type=float,
                    help="probability of a training image losing up to 5 %% of its pixels, half at depth edges "
                         "[default: 0.0]")
+    p.add_argument("--sensor-prob", type=float,
+                   help="probability of a training image being seen by the default depth sensor first (noise "
+                        "growing with distance, 1 mm steps, lost and flying pixels at edges, holes) [default: 0.0]")
+    p.add_argument("--hold-out-bending", metavar="LOW:HIGH",
+                   help="leave out of training and validation the samples whose bending rigidity (N m) lies in "
+                        "LOW:HIGH, a band kept for testing [default: keep all]")
+    p.add_argument("--init-weights", metavar="CKPT",
+                   help="start from this checkpoint's architecture and weights (fine-tuning) [default: fresh "
+                        "weights]")
     p.add_argument("--symmetric-loss", action="store_true",
                    help="score each sample against the truth relabelled by the grid symmetry closest to the "
                         "prediction (the square's corners cannot be told apart)")

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -39,6 +38,7 @@ from clothlift.core.camera import FLAT_TABLE, CameraModel, table_frame, to_table
 from clothlift.core.storage import camera_of, open_dataset
 from clothlift.core.table import TableFitError, camera_in_table_frame
 from estimator.dataset.occlusion import SHAPES, drop_pixels, occlude
+from estimator.dataset.views import Views, views_of
 from estimator.evaluation.metrics import edge_strain, per_vertex_error_sym, silhouette_errors, summary
 from estimator.inference.refine import RefineConfig, refine_to_depth
 from estimator.inference.state_estimator import READ_TABLES, ClothStateEstimator, predict_batched
@@ -76,32 +76,13 @@ def load_split(data_dir: str | os.PathLike, split: str, max_samples: int | None 
 def load_views(data_dir: str | os.PathLike, split: str, max_samples: int | None = None
                ) -> tuple[np.ndarray, list[CameraModel | None], np.ndarray]:
     """Each sample's cloth side ``(N,)`` (m), camera as the rig knows it (the manifest's where the sample
-    records none; None without either) and table plane ``(N, 4)``, in `load_split`'s order."""
+    records none; None without either) and table plane ``(N, 4)``, in `load_split`'s order
+    (`estimator.dataset.views.views_of`)."""
     dataset = open_dataset(data_dir, None if split == "all" else split)
     if max_samples is not None:
         dataset = dataset.subset(slice(0, max_samples))
-    nominal = dataset.camera
-    samples = [dataset[i] for i in range(len(dataset))]
-    cameras = [nominal.unpack(s.camera) if nominal is not None and np.isfinite(s.camera).all() else nominal
-               for s in samples]
-    planes = np.stack([s.table_plane for s in samples]) if samples else np.zeros((0, 4))
-    return np.array([s.cloth_side for s in samples], dtype=np.float64), cameras, planes
-
-
-@dataclass(frozen=True)
-class Views:
-    """How the samples of a split were recorded, as `ClothStateEstimator.predict` reads them."""
-
-    sides: np.ndarray
-    """``(N,)`` float64 cloth side of each sample (m)."""
-    cameras: list[CameraModel | None]
-    """Each sample's camera as the rig knows it, pose in the rig's frame (None: none recorded)."""
-    planes: np.ndarray
-    """``(N, 4)`` float64 the true table plane ``(nx, ny, nz, d)`` in the rig's frame."""
-
-    def flat(self) -> np.ndarray:
-        """``(N,)`` bool: the samples whose table is exactly ``(0, 0, 1, 0)`` (the rig's frame is the table's)."""
-        return np.all(self.planes == np.asarray(FLAT_TABLE), axis=1)
+    views = views_of(dataset)
+    return views.sides, views.cameras, views.planes
 
 
 def rig_frame(points: np.ndarray, planes: np.ndarray) -> np.ndarray:

@@ -33,15 +33,18 @@ DEFAULT_CHECKPOINT = Path(str(files("clothlift.assets") / "estimator_gat.safeten
 
 
 def predict_batched(model: EstimatorModel, depth: np.ndarray, batch_size: int = 64, device: str = "cpu",
-                    all_steps: bool = False) -> np.ndarray:
+                    all_steps: bool = False, projections: np.ndarray | None = None) -> np.ndarray:
     """Model predictions for ``(N, H, W)`` depth: ``(N, V, 3)`` (or ``(L + 1, N, V, 3)``) float32 metres.
-    Missing pixels (0, NaN, inf) are filled first, as `ClothStateEstimator.predict` fills them."""
+    Missing pixels (0, NaN, inf) are filled first, as `ClothStateEstimator.predict` fills them. ``projections``:
+    ``(N, 3, 4)`` each image's camera (framing ``"cloth"`` models); None: the training camera."""
     model.eval()
     outs = []
     with torch.inference_mode():
         for i in range(0, len(depth), batch_size):
             x = fill_missing(torch.from_numpy(np.ascontiguousarray(depth[i:i + batch_size])).to(device))
-            outs.append(model(x, all_steps=True) if all_steps else model(x))
+            seen = None if projections is None else torch.from_numpy(
+                np.ascontiguousarray(projections[i:i + batch_size], dtype=np.float32)).to(device)
+            outs.append(model(x, all_steps=all_steps, projection=seen))
     return torch.cat(outs, dim=1 if all_steps else 0).cpu().numpy()
 
 

@@ -33,19 +33,21 @@ def pixel_rays(projection: torch.Tensor, height: int, width: int) -> tuple[torch
     """The world ray of every pixel of a camera: ``point = origin + depth * ray`` for planar depth (m).
 
     Args:
-        projection: ``(3, 4)`` world to homogeneous ``[-1, 1]`` image coordinates (third row: the depth).
+        projection: ``(3, 4)`` world to homogeneous ``[-1, 1]`` image coordinates (third row: the depth), or
+            ``(B, 3, 4)``, one camera an image.
         height, width: image size in pixels.
 
     Returns:
-        ``rays`` ``(H * W, 3)`` in row-major pixel order and the camera centre ``origin`` ``(3,)``, metres.
+        ``rays`` ``(H * W, 3)`` (``(B, H * W, 3)``) in row-major pixel order and the camera centre ``origin``
+        ``(3,)`` (``(B, 3)``), metres.
     """
     p = projection.double()
-    inverse = torch.linalg.inv(p[:, :3])
-    origin = -inverse @ p[:, 3]
+    inverse = torch.linalg.inv(p[..., :3])
+    origin = -(inverse @ p[..., 3:])[..., 0]
     b, a = torch.meshgrid((torch.arange(height, dtype=torch.float64) + 0.5) * 2 / height - 1,
                           (torch.arange(width, dtype=torch.float64) + 0.5) * 2 / width - 1, indexing="ij")
-    pixels = torch.stack([a, b, torch.ones_like(a)], -1).reshape(-1, 3)
-    return (pixels @ inverse.T).float(), origin.float()
+    pixels = torch.stack([a, b, torch.ones_like(a)], -1).reshape(-1, 3).to(p.device)
+    return (pixels @ inverse.transpose(-1, -2)).float(), origin.float()
 
 
 class ClothWindow(nn.Module):
@@ -79,7 +81,8 @@ class ClothWindow(nn.Module):
     def points(self, depth: torch.Tensor, projection: torch.Tensor | None = None
                ) -> tuple[torch.Tensor, torch.Tensor]:
         """World points ``(B, H * W, 3)`` (m) of ``depth`` and the mask ``(B, H * W)`` of those in the cloth's
-        height band (finite, positive depth). ``projection``: another camera's, None for the training one."""
+        height band (finite, positive depth). ``projection``: another camera's ``(3, 4)``, or ``(B, 3, 4)`` one
+        camera an image; None for the training one."""
         if projection is None:
             if tuple(depth.shape[-2:]) != self.image_size:
                 raise ValueError(f"depth is {tuple(depth.shape[-2:])} but the training camera renders "
@@ -88,6 +91,8 @@ class ClothWindow(nn.Module):
         else:
             rays, origin = pixel_rays(projection, *depth.shape[-2:])
             rays, origin = rays.to(depth.device), origin.to(depth.device)
+            if projection.ndim == 3:
+                origin = origin[:, None]
         d = depth.float().reshape(len(depth), -1, 1)
         valid = torch.isfinite(d[..., 0]) & (d[..., 0] > 0)
         points = origin + torch.where(valid[..., None], d, torch.zeros_like(d)) * rays

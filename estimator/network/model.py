@@ -73,7 +73,8 @@ class EstimatorModel(nn.Module):
                    ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """``(B, H, W)`` metres to the encoder input ``(B, 1, s, s)``, resized and normalised, and the window
         centre ``(B, 2)`` (m) with framing ``"cloth"`` (else None). ``projection``: with framing ``"cloth"``,
-        the ``(3, 4)`` normalised projection of the camera the depth comes from, if not the training one."""
+        the ``(3, 4)`` normalised projection of the camera the depth comes from, if not the training one, or
+        ``(B, 3, 4)``, one camera an image."""
         if self.window is not None:
             return self.window(depth, projection)
         if projection is not None:

@@ -24,8 +24,10 @@ import torch
 from tqdm import tqdm
 
 from clothlift.core import machine
+from clothlift.core.camera import CameraModel
 from clothlift.core.grid import canonical_labels
-from clothlift.core.storage import ClothDataset, DatasetError, camera_of, open_dataset
+from clothlift.core.sensor import SensorModel
+from clothlift.core.storage import DatasetError, camera_of, open_dataset
 from estimator.dataset.noise import depth_noise
 from estimator.dataset.occlusion import cutout, drop_pixels, occlude
 from estimator.dataset.rotation import check_rotatable, rotate_quarter_turns
@@ -33,9 +35,10 @@ from estimator.evaluation.metrics import l1_loss, summary
 from estimator.inference.depth_input import fill_missing
 from estimator.inference.state_estimator import predict_batched
 from estimator.network.archs import ARCHS, DEFAULT_ARCH
-from estimator.network.checkpoint import AS_GENERATED, CANONICAL
+from estimator.network.checkpoint import AS_GENERATED, CANONICAL, load_checkpoint
 from estimator.network.config import ModelConfig, preset_config
 from estimator.network.model import EstimatorModel, build_model
+from estimator.training.data import TrainSplit, as_read, read_split
 from estimator.training.losses import MeshLoss
 from estimator.training.run_dir import RunDir, run_checkpoint
 
@@ -53,8 +56,9 @@ class TrainConfig:
     ``"model"`` key of a run saved before it (`estimator.network.archs.with_arch_key`).
     """
 
-    data: str
-    """Dataset directory written by `clothlift generate`."""
+    data: str | tuple[str, ...]
+    """Dataset directory written by `clothlift generate` or `clothlift render`, or several, trained on together
+    (their splits joined; grid, cloth template and image size must agree)."""
     out: str
     """Run directory for checkpoints, metrics and the resume state."""
     arch: str = DEFAULT_ARCH
@@ -109,8 +113,18 @@ class TrainConfig:
     """Weight of the prediction's mean ``|edge length / rest - 1|`` (a cloth neither stretches nor shrinks)."""
     keypoint_loss_weight: float = 0.0
     """Weight of the L1 of the 9 keypoints (corners, edge midpoints, centre), TRTM's keypoint term."""
+    sensor_prob: float = 0.0
+    """Probability that a training image is seen by the default depth sensor first (`clothlift.core.sensor.
+    SensorModel`: noise growing with the square of the distance, 1 mm steps, lost and flying pixels at depth
+    edges, holes), before the other augmentations; 0: off."""
+    hold_out_bending: tuple[float, float] | None = None
+    """Leave out of training and validation every sample whose bending rigidity (N m) lies in this range
+    (inclusive), a band kept for testing only; None: keep all."""
+    init_weights: str | None = None
+    """Start from this checkpoint's architecture and weights (fine-tuning; ``preset`` and ``model_overrides``
+    must be left at their defaults); None: fresh weights from ``seed``."""
     max_train_samples: int | None = None
-    """Use only the first this many training samples (quick runs); None: all."""
+    """Use only the first this many training samples of each dataset (quick runs); None: all."""
     max_val_samples: int | None = None
     """Validate on only the first this many validation samples; None: all."""
     bf16: bool = False
@@ -134,7 +148,20 @@ class TrainConfig:
         if self.epochs < 1 or self.batch_size < 2:
             raise ValueError(f"need epochs >= 1 and batch_size >= 2 (BatchNorm), got {self.epochs}, "
                              f"{self.batch_size}")
-        for name in ("rotate_prob", "occluder_prob", "missing_prob"):
+        if not isinstance(self.data, str):
+            object.__setattr__(self, "data", tuple(str(d) for d in self.data))
+            if not self.data:
+                raise ValueError("data must name at least one dataset directory")
+        if self.hold_out_bending is not None:
+            low, high = (float(v) for v in self.hold_out_bending)
+            if not 0 <= low <= high:
+                raise ValueError(f"hold_out_bending must be (low, high) N m with 0 <= low <= high, got "
+                                 f"{self.hold_out_bending}")
+            object.__setattr__(self, "hold_out_bending", (low, high))
+        if self.init_weights is not None and (self.preset != "default" or self.model_overrides):
+            raise ValueError("init_weights takes the checkpoint's architecture: leave preset and model_overrides "
+                             "at their defaults")
+        for name in ("rotate_prob", "occluder_prob", "missing_prob", "sensor_prob"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         if self.depth_noise_std < 0:
@@ -155,11 +182,22 @@ class TrainConfig:
         warnings.warn("TrainConfig.model is deprecated; use TrainConfig.arch", DeprecationWarning, stacklevel=2)
         return self.arch
 
+    @property
+    def data_dirs(self) -> tuple[str, ...]:
+        """The dataset directories, one or several."""
+        return (self.data,) if isinstance(self.data, str) else self.data
+
     def to_dict(self) -> dict[str, Any]:
-        """The options as JSON-ready values, with ``data`` and ``out`` made absolute."""
+        """The options as JSON-ready values, with ``data``, ``out`` and ``init_weights`` made absolute."""
         d = dataclasses.asdict(self)
         d["cutout_size"] = list(self.cutout_size)
-        d["data"], d["out"] = str(Path(self.data).resolve()), str(Path(self.out).resolve())
+        absolute = [str(Path(p).resolve()) for p in self.data_dirs]
+        d["data"] = absolute[0] if isinstance(self.data, str) else absolute
+        d["out"] = str(Path(self.out).resolve())
+        if self.hold_out_bending is not None:
+            d["hold_out_bending"] = list(self.hold_out_bending)
+        if self.init_weights is not None:
+            d["init_weights"] = str(Path(self.init_weights).resolve())
         return d
 
 
@@ -186,15 +224,6 @@ def lr_at(config: TrainConfig, epoch: int) -> float:
     return config.lr if epoch < drop else config.lr_final
 
 
-def _split_arrays(dataset: ClothDataset, limit: int | None) -> tuple[np.ndarray, np.ndarray]:
-    """Depth ``(N, H, W)`` and vertices ``(N, V, 3)`` of a split's first ``limit`` samples (all for None)."""
-    if limit is not None:
-        dataset = dataset.subset(slice(0, limit))
-    if len(dataset) == 0:
-        return np.zeros((0, 1, 1), np.float32), np.zeros((0, 1, 3), np.float32)
-    return dataset.arrays()
-
-
 def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.ndarray) -> ModelConfig:
     """The preset's model config with template, image size, depth normalisation and (for pixel-aligned
     features) the camera projection taken from the data."""
@@ -219,8 +248,8 @@ def model_config_for(config: TrainConfig, manifest: dict[str, Any], depth: np.nd
 
 def augment(depth: np.ndarray, vertices: np.ndarray, config: TrainConfig, rng: np.random.Generator,
             template: np.ndarray, fill: float) -> tuple[np.ndarray, np.ndarray]:
-    """One training batch's augmentation: quarter turns, arm occluders, cutout, missing pixels, then depth
-    noise (each when enabled; missing pixels are left 0 for the caller to fill).
+    """One training batch's augmentation: quarter turns, the depth sensor, arm occluders, cutout, missing
+    pixels, then depth noise (each when enabled; missing pixels are left 0 for the caller to fill).
 
     Args:
         depth: ``(B, H, W)`` float32 metres, a copy (modified in place).
@@ -235,6 +264,10 @@ def augment(depth: np.ndarray, vertices: np.ndarray, config: TrainConfig, rng: n
         depth, vertices = rotate_quarter_turns(depth, vertices, turns)
         if config.canonical_labels:  # a turned cloth is relabelled like any other target
             vertices = canonical_labels(vertices, template)
+    if config.sensor_prob > 0:  # drawn only when used, as below
+        sensor = SensorModel()
+        for i in np.flatnonzero(rng.random(len(depth)) < config.sensor_prob):
+            depth[i] = sensor.apply(depth[i], rng)
     # drawn only when used, so that runs without these augmentations keep the random stream they had
     seed = int(rng.integers(2 ** 31)) if config.occluder_prob > 0 or config.missing_prob > 0 else 0
     if config.occluder_prob > 0:
@@ -250,11 +283,11 @@ def augment(depth: np.ndarray, vertices: np.ndarray, config: TrainConfig, rng: n
     return depth, vertices
 
 
-def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth: np.ndarray,
-                 vertices: np.ndarray, config: TrainConfig, epoch: int) -> float:
-    """One pass over the training arrays; returns the mean L1 (m) of the final mesh."""
+def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, data: TrainSplit, config: TrainConfig,
+                 epoch: int) -> float:
+    """One pass over the training split; returns the mean L1 (m, in the model's world) of the final mesh."""
     rng = np.random.default_rng([config.seed, epoch])
-    order = rng.permutation(len(depth))
+    order = rng.permutation(len(data))
     batches = [order[i:i + config.batch_size] for i in range(0, len(order), config.batch_size)]
     if len(batches) > 1 and len(batches[-1]) < 2:  # BatchNorm cannot train on one sample
         batches.pop()
@@ -267,11 +300,15 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
                leave=False, file=sys.stderr)
     for idx in bar:
         # fancy indexing copies: augmentation never touches the dataset
-        images, target = augment(depth[idx], vertices[idx], config, rng, model.template.vertices, model.fill_value)
+        images, target = augment(data.depth[idx], data.vertices[idx], config, rng, model.template.vertices,
+                                 model.fill_value)
+        images, target, seen = data.scaled(idx, images, target)
         x = fill_missing(torch.from_numpy(images).to(config.device))
         y = torch.from_numpy(np.ascontiguousarray(target)).to(config.device)
+        projection = None if seen is None else torch.from_numpy(seen).to(config.device)
         with torch.autocast(torch.device(config.device).type, dtype=torch.bfloat16, enabled=config.bf16):
-            pred = model(x, all_steps=looked)  # (L + 1, B, V, 3) with the re-sampling loss, else (B, V, 3)
+            # (L + 1, B, V, 3) with the re-sampling loss, else (B, V, 3)
+            pred = model(x, all_steps=looked, projection=projection)
         mesh = pred[-1].float() if looked else pred.float()
         labelled = criterion.labelled(mesh, y)
         loss, final = criterion(mesh, labelled)
@@ -287,10 +324,12 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, depth:
     return total / max(count, 1)
 
 
-def _validate(model: EstimatorModel, depth: np.ndarray, vertices: np.ndarray, device: str) -> dict[str, float]:
-    if not len(depth):
+def _validate(model: EstimatorModel, data: TrainSplit, device: str) -> dict[str, float]:
+    """l1 (m), mve_cm and mve_sym_cm of the validation split, in the model's world."""
+    if not len(data):
         return {"l1": math.nan, "mve_cm": math.nan, "mve_sym_cm": math.nan}
-    return summary(predict_batched(model, depth, device=device), vertices, surface=False)
+    depth, vertices, projections = data.scaled(np.arange(len(data)), data.depth, data.vertices)
+    return summary(predict_batched(model, depth, device=device, projections=projections), vertices, surface=False)
 
 
 def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], None] | None = None) -> Path:
@@ -313,48 +352,66 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
                       "machine", RuntimeWarning, stacklevel=2)
     run = RunDir(Path(config.out))
     run.check_new_or_resuming(config.resume)
-    train_set = open_dataset(config.data, "train")
-    manifest = train_set.manifest
-    depth, vertices = _split_arrays(train_set, config.max_train_samples)
-    if len(depth) < 2:
-        raise DatasetError(f"the train split of {config.data} has {len(depth)} samples; generate more")
-    if vertices.shape[1] != int(manifest["grid_n"]) ** 2:
-        raise DatasetError(f"{config.data}: vertices have V={vertices.shape[1]} but grid_n={manifest['grid_n']}")
-    if config.rotate_prob > 0:
-        check_rotatable(train_set.camera)
-    val_depth, val_vertices = _split_arrays(open_dataset(config.data, "val"), config.max_val_samples)
+    directories = config.data_dirs
+    manifest = open_dataset(directories[0], "train").manifest
+    raw = read_split(directories, "train", config.max_train_samples, config.hold_out_bending)
+    if len(raw.depth) < 2:
+        raise DatasetError(f"the train split of {', '.join(directories)} has {len(raw.depth)} samples (after "
+                           f"{raw.held_out} held out); generate more")
+    if raw.vertices.shape[1] != int(manifest["grid_n"]) ** 2:
+        raise DatasetError(f"{directories[0]}: vertices have V={raw.vertices.shape[1]} but "
+                           f"grid_n={manifest['grid_n']}")
+    raw_val = read_split(directories, "val", config.max_val_samples, config.hold_out_bending)
     torch.manual_seed(config.seed)
-    model = build_model(model_config_for(config, manifest, depth)).to(config.device)
+    if config.init_weights is not None:
+        model, init_doc = load_checkpoint(config.init_weights, grid_n=int(manifest["grid_n"]),
+                                          image_size=tuple(raw.depth.shape[1:]))
+        model = model.to(config.device)
+        camera = init_doc.get("training", {}).get("camera") or manifest.get("camera")
+    else:
+        model = build_model(model_config_for(config, manifest, raw.depth)).to(config.device)
+        camera = manifest.get("camera")
+    nominal = None if camera is None else CameraModel.from_dict(camera)
+    data = as_read(raw, model.config.cloth_side, nominal)
+    val = as_read(raw_val, model.config.cloth_side, nominal)
+    if config.rotate_prob > 0:
+        if data.projections is not None:
+            raise ValueError("rotate_prob turns images about the training camera's axis, but this data has views of "
+                             "their own camera, table or side (already turned as rendered): leave rotate_prob at 0")
+        check_rotatable(open_dataset(directories[0], "train").camera)
     if config.canonical_labels:
-        vertices = canonical_labels(vertices, model.template.vertices)
-        if len(val_vertices):
-            val_vertices = canonical_labels(val_vertices, model.template.vertices)
+        data = dataclasses.replace(data, vertices=canonical_labels(data.vertices, model.template.vertices))
+        if len(val):
+            val = dataclasses.replace(val, vertices=canonical_labels(val.vertices, model.template.vertices))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    progress = run.start(config.to_dict(), manifest, model, optimizer, resume=config.resume,
+    shards = manifest if len(directories) == 1 else {"shards": [open_dataset(d).manifest["shards"]
+                                                                 for d in directories]}
+    progress = run.start(config.to_dict(), shards, model, optimizer, resume=config.resume,
                          free=RESUME_FREE, defaults=_defaults(), tensorboard=config.tensorboard)
-    provenance = {"data": str(Path(config.data).resolve()), "dataset_seed": manifest.get("seed"),
-                  "camera": manifest.get("camera"), "labels": CANONICAL if config.canonical_labels else AS_GENERATED,
-                  "train_samples": len(depth), "val_samples": len(val_depth), "epochs": config.epochs,
-                  "machine": machine.machine_info(config.device), "train_config": config.to_dict()}
+    provenance = {"data": config.to_dict()["data"], "dataset_seed": manifest.get("seed"),
+                  "camera": camera, "labels": CANONICAL if config.canonical_labels else AS_GENERATED,
+                  "train_samples": len(data), "val_samples": len(val), "held_out_samples": data.held_out + val.held_out,
+                  "epochs": config.epochs, "machine": machine.machine_info(config.device),
+                  "train_config": config.to_dict()}
     for epoch in range(progress.epoch, config.epochs):
         t0 = time.perf_counter()
         lr = lr_at(config, epoch)
         for group in optimizer.param_groups:
             group["lr"] = lr
-        train_l1 = _train_epoch(model, optimizer, depth, vertices, config, epoch)
+        train_l1 = _train_epoch(model, optimizer, data, config, epoch)
         train_s = time.perf_counter() - t0
-        val = _validate(model, val_depth, val_vertices, config.device)
+        scores = _validate(model, val, config.device)
         seconds = time.perf_counter() - t0
-        row = {"epoch": epoch + 1, "lr": lr, "train_l1": train_l1, "val_l1": val["l1"], "val_mve_cm": val["mve_cm"],
-               "val_mve_sym_cm": val["mve_sym_cm"], "epoch_seconds": seconds,
-               "train_seconds_per_sample": train_s / len(depth)}
+        row = {"epoch": epoch + 1, "lr": lr, "train_l1": train_l1, "val_l1": scores["l1"],
+               "val_mve_cm": scores["mve_cm"], "val_mve_sym_cm": scores["mve_sym_cm"], "epoch_seconds": seconds,
+               "train_seconds_per_sample": train_s / len(data)}
         # a symmetric loss lets the mesh take any grid labelling, which the as-generated l1 would count as error
-        run.end_epoch(progress, row, model, optimizer, seconds, has_val=len(val_depth) > 0,
-                      info={**provenance, "epoch": epoch + 1, "val": val, "train_l1_augmented": train_l1},
+        run.end_epoch(progress, row, model, optimizer, seconds, has_val=len(val) > 0,
+                      info={**provenance, "epoch": epoch + 1, "val": scores, "train_l1_augmented": train_l1},
                       best_key="val_mve_sym_cm" if config.symmetric_loss else "val_l1")
         if config.progress:
             tqdm.write(f"epoch {epoch + 1}/{config.epochs} lr {lr:.0e} train_l1 {train_l1:.4f} m  val_l1 "
-                       f"{val['l1']:.4f} m  val_mve {val['mve_cm']:.2f} cm  ({seconds:.0f} s)", file=sys.stderr)
+                       f"{scores['l1']:.4f} m  val_mve {scores['mve_cm']:.2f} cm  ({seconds:.0f} s)", file=sys.stderr)
         if on_epoch_end is not None:
             on_epoch_end(epoch, row)
     run.close()
