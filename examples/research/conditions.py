@@ -5,7 +5,9 @@ dataset whose samples carry the camera, table plane and cloth side they were rec
 ``table="nominal"`` (the rig's table at z = 0 of its frame; prediction and labels scored in the rig's frame) and
 once with ``table="fit"`` (the plane fitted to each image; scored in the table's frame):
 
-- ``clean``: the 50 crumpled evaluation states of seed 5151, rendered straight down (``--clean``).
+- ``clean``: the states of a dataset (``--clean``; by default the 200 default-cloth states of seed 7300,
+  ``clothlift generate --out data/eval_default --samples 200 --seed 7300``) rendered again straight down, by the
+  renderer of the rows below (``rerender_max_diff_m`` compares it with the stored depth).
 - ``table_+4mm`` ... ``table_-10mm``: the same states over a true table 4 mm / 1 cm higher or lower than the rig's
   z = 0, read with the nominal camera: rendered with the camera in the true table's frame (`render_rig`, as
   ``table_frame.py`` does), each view recording the nominal camera and the true plane ``(0, 0, 1, offset)``.
@@ -13,11 +15,14 @@ once with ``table="fit"`` (the plane fitted to each image; scored in the table's
   5 degrees about the horizontal x axis through the table's centre, as ``clothlift render --real-rig`` tilts its
   cameras (`cloth_env.data.views.draw_rig`): it stays 1.4 m from the centre and looks at it (height 1.395 m,
   12 cm to the side). Its true pose is recorded, so the estimator reads the depth with ``camera=`` that pose.
-- ``sensor``: the same states seen through the depth sensor model (``clothlift render ... --depth-model
-  sensor``; rendered into ``--sensor`` if it is not there).
-- ``default``, ``side_0.3``, ``side_0.6``, ``stiff_band``: generated datasets of fresh seeds (``--generated``):
-  the default cloth, 0.3 m and 0.6 m cloths and the stiff material band, other states than the clean row's; each
-  sample is read at its own side. ``--depth-fit`` scores every row after the fit to the depth.
+- ``sensor``: the same images seen through the depth sensor model (`clothlift.core.sensor.SensorModel`, as
+  ``clothlift render ... --depth-model sensor`` applies it; image ``i`` draws from ``(SENSOR_SEED, i)``).
+- ``bending_LOW_HIGH``: the samples of a dataset of drawn materials on the 0.5 m cloth (``--materials``,
+  ``clothlift generate --out data/eval_materials --samples 200 --seed 7304 --material random``) in each
+  bending band of `BANDS`, the last of them held out of training.
+- ``side_0.3``, ``side_0.6``, ``stiff_band``: generated datasets of fresh seeds (``--generated``): 0.3 m and
+  0.6 m cloths and the stiff material band (held out of training), other states than the clean row's; each sample
+  is read at its own side. ``--depth-fit`` scores every row after the fit to the depth.
 
 A generated dataset is evaluated when its manifest says it is complete; with ``--partial`` one still being
 generated is evaluated on its finished shards (copied with a manifest into ``--work``; ``n`` says how many).
@@ -26,9 +31,8 @@ ratios of ``trtm_l1_cm`` and ``mve_sym_cm`` to the clean row of the same table m
 planes' mean offset (mm) and tilt (degrees) error against the recorded ones. One JSON line per row and table
 mode, on stdout.
 
-    clothlift render assets/start_states/crumpled_eval --out data/eval5151_v1 --views 1
     MUJOCO_GL=egl python examples/research/conditions.py --checkpoint assets/estimator_gat.safetensors \\
-        > docs/results/conditions_gat_v2.jsonl
+        > docs/results/conditions_gat.jsonl
 """
 
 from __future__ import annotations
@@ -46,11 +50,12 @@ import numpy as np
 import torch
 
 from cloth_env.data.generator import generator_from_dict
-from cloth_env.data.views import RIG_TABLE_HALF, ViewConfig, render_views
+from cloth_env.data.views import RIG_TABLE_HALF
 from cloth_env.sim.camera import DepthCamera, camera_model
 from cloth_env.sim.simulator import ClothSim
 from clothlift.core import storage
 from clothlift.core.camera import FLAT_TABLE, CameraModel, rotation_between
+from clothlift.core.sensor import SensorModel
 from clothlift.core.storage import open_dataset
 from clothlift.core.table import camera_in_table_frame
 from estimator.evaluation.evaluate import evaluate
@@ -61,10 +66,14 @@ from table_frame import OFFSETS  # noqa: E402
 
 TILT_DEG = 5.0
 """Tilt of the ``camera_tilt_5deg`` row's camera (degrees, about the x axis through the table's centre)."""
-GENERATED = {"default": "data/eval_default", "side_0.3": "data/eval_side0.3", "side_0.6": "data/eval_side0.6",
-             "stiff_band": "data/eval_stiffband"}
+GENERATED = {"side_0.3": "data/eval_side0.3", "side_0.6": "data/eval_side0.6", "stiff_band": "data/eval_stiffband"}
 """The generated rows' default datasets."""
 RADIUS = storage.MATERIAL_KEYS.index("radius")
+BENDING = storage.MATERIAL_KEYS.index("bending")
+BANDS = ((1e-6, 1e-5), (1e-5, 1e-4), (1e-4, 2.5e-4), (2.5e-4, 1.0001e-3))
+"""The bending bands (N m) of the ``bending_*`` rows; the last is the band held out of training."""
+SENSOR_SEED = 1
+"""Seed of the ``sensor`` row's sensor errors."""
 
 
 def tilted(camera: CameraModel, degrees: float) -> CameraModel:
@@ -113,13 +122,58 @@ def render_rig(source: str | Path, out: str | Path, camera: CameraModel, plane: 
         names.append(storage.shard_name(k))
         storage.write_shard(out / names[-1], arrays)
     depth_camera.close()
+    write_like(manifest, source, out, names, rig={"camera": camera.to_dict(), "table_plane": [float(v) for v in plane]})
+    return out, {"rerender_max_diff_m": largest, "in_view": in_view}
+
+
+def write_like(manifest: dict[str, Any], source: str | Path, out: Path, names: list[str], **extra: Any) -> None:
+    """The manifest of the shards ``names`` written into ``out`` from the dataset ``source`` (its ``manifest``),
+    with ``source``'s fields and ``extra``."""
     fields = {k: v for k, v in manifest.items()
               if k not in ("format_version", "seed", "num_samples", "split_fractions", "splits", "shards")}
-    storage.write_manifest(out, storage.build_manifest(
-        out, names, manifest["seed"], tuple(manifest["split_fractions"]), **fields,
-        rendered_by="examples/research/conditions.py", rendered_from=str(source),
-        rig={"camera": camera.to_dict(), "table_plane": [float(v) for v in plane]}))
-    return out, {"rerender_max_diff_m": largest, "in_view": in_view}
+    fields.update(rendered_by="examples/research/conditions.py", rendered_from=str(source), **extra)
+    storage.write_manifest(out, storage.build_manifest(out, names, manifest["seed"], tuple(manifest["split_fractions"]),
+                                                       **fields))
+
+
+def sensor_copy(source: str | Path, out: str | Path) -> Path:
+    """Every sample of ``source`` with its depth seen through the default `SensorModel` (image ``i`` of the
+    dataset draws from ``(SENSOR_SEED, i)``), into the dataset ``out``."""
+    dataset = open_dataset(source)
+    manifest, sensor, out = dataset.manifest, SensorModel(), Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    names, index = [], 0
+    for k, entry in enumerate(manifest["shards"]):
+        arrays = storage.shard_defaults(storage.read_shard(Path(source) / entry["file"], entry["sha256"]), manifest)
+        seen = []
+        for image in arrays["depth"]:
+            seen.append(sensor.apply(image, np.random.default_rng([SENSOR_SEED, index])))
+            index += 1
+        arrays["depth"] = np.stack(seen)
+        names.append(storage.shard_name(k))
+        storage.write_shard(out / names[-1], arrays)
+    write_like(manifest, source, out, names, depth_model="sensor")
+    return out
+
+
+def band_copy(source: str | Path, out: str | Path, band: tuple[float, float]) -> tuple[Path, int]:
+    """The samples of ``source`` whose bending rigidity (N m) lies in ``[low, high)``, into the dataset ``out``,
+    and their count (0: nothing written)."""
+    dataset = open_dataset(source)
+    manifest, out = dataset.manifest, Path(out)
+    names, count = [], 0
+    for entry in manifest["shards"]:
+        arrays = storage.shard_defaults(storage.read_shard(Path(source) / entry["file"], entry["sha256"]), manifest)
+        bending = arrays["material"][:, BENDING]
+        keep = (bending >= np.float32(band[0])) & (bending < np.float32(band[1]))
+        if keep.any():
+            out.mkdir(parents=True, exist_ok=True)
+            names.append(storage.shard_name(len(names)))
+            storage.write_shard(out / names[-1], {k: v[keep] for k, v in arrays.items()})
+            count += int(keep.sum())
+    if count:
+        write_like(manifest, source, out, names, bending_band=list(band))
+    return out, count
 
 
 def dataset_status(directory: str | Path) -> tuple[bool, int]:
@@ -171,13 +225,15 @@ def score(checkpoint: str, data: str | Path, table: str, depth_fit: bool = False
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", default=str(DEFAULT_CHECKPOINT), help="a framing 'cloth' checkpoint")
-    parser.add_argument("--clean", default="data/eval5151_v1", help="the clean rendered dataset (straight down)")
-    parser.add_argument("--sensor", default="data/eval5151_sensor", help="its states through the sensor model")
+    parser.add_argument("--clean", default="data/eval_default", help="the clean dataset (straight down)")
+    parser.add_argument("--materials", default="data/eval_materials", help="a dataset of drawn materials (0.5 m)")
     parser.add_argument("--generated", nargs="*", default=[f"{k}={v}" for k, v in GENERATED.items()],
                         metavar="NAME=DIR", help="generated rows, each NAME=DIR")
     parser.add_argument("--work", default="data/conditions", help="where the rendered rows are written")
     parser.add_argument("--partial", action="store_true",
                         help="also evaluate generated datasets still being written, on their finished shards")
+    parser.add_argument("--only", nargs="*", default=None, metavar="PREFIX",
+                        help="evaluate only the rows whose name starts with one of these (and the clean row)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--depth-fit", action="store_true", help="score the predictions after the fit to the depth")
     args = parser.parse_args()
@@ -187,8 +243,8 @@ def main() -> None:
     flat = np.asarray(FLAT_TABLE, dtype=np.float64)
 
     rows: list[tuple[str, Path, dict[str, Any]]] = []
-    _, check = render_rig(args.clean, work / "rerender_check", nominal, flat)
-    rows.append(("clean", Path(args.clean), {"states": "clean", **check}))
+    clean_path, check = render_rig(args.clean, work / "clean", nominal, flat)  # as the other rows are rendered
+    rows.append(("clean", clean_path, {"states": "clean", **check}))
     for offset in (o for o in OFFSETS if o != 0):
         name = f"table_{offset * 1000:+.0f}mm"
         path, info = render_rig(args.clean, work / name, nominal, np.array([0.0, 0.0, 1.0, offset]))
@@ -196,10 +252,13 @@ def main() -> None:
     path, info = render_rig(args.clean, work / "camera_tilt_5deg", tilted(nominal, TILT_DEG), flat)
     rows.append(("camera_tilt_5deg", path, {"states": "clean", "camera_tilt_deg": TILT_DEG,
                                             "in_view": info["in_view"]}))
-    if not (Path(args.sensor) / storage.MANIFEST_NAME).is_file():
-        render_views("assets/start_states/crumpled_eval", args.sensor, ViewConfig(views=1, depth_model="sensor"),
-                     show_progress=False)
-    rows.append(("sensor", Path(args.sensor), {"states": "clean"}))
+    rows.append(("sensor", sensor_copy(clean_path, work / "sensor"), {"states": "clean"}))
+    if (Path(args.materials) / storage.MANIFEST_NAME).is_file():
+        for band in BANDS:
+            name = f"bending_{band[0]:.3g}_{band[1]:.3g}"
+            path, count = band_copy(args.materials, work / name, band)
+            if count:
+                rows.append((name, path, {"states": "own", "bending_band": list(band), "held_out": band == BANDS[-1]}))
     for item in args.generated:
         name, directory = item.split("=", 1)
         if not Path(directory).is_dir():
@@ -214,6 +273,8 @@ def main() -> None:
         rows.append((name, path, {"states": "own", "complete": complete}))
 
     clean: dict[str, dict[str, Any]] = {}
+    if args.only is not None:
+        rows = [r for r in rows if r[0] == "clean" or r[0].startswith(tuple(args.only))]
     for name, path, extra in rows:
         for table in READ_TABLES:
             started = time.perf_counter()
