@@ -172,6 +172,14 @@ def _request(index: dict[str, Any], config: ViewConfig, camera: CameraConfig) ->
     return {"seed": index["seed"], "generator": index["generator"], "views": views, "camera": asdict(camera)}
 
 
+def _redraws_before(out: Path) -> int:
+    """The camera and table redraws of the shards already rendered into ``out`` (its manifest's; 0 without one)."""
+    try:
+        return int(storage.read_manifest(out).get("rig_redraws", 0))
+    except storage.DatasetError:
+        return 0
+
+
 def views_cache_dir(store: str | os.PathLike, config: ViewConfig | None = None, camera: CameraConfig | None = None
                     ) -> Path:
     """Where `render_views` puts a store's views by default: ``cache_root()/views/<hash>`` of `_request`, the
@@ -213,7 +221,7 @@ def render_views(store: str | os.PathLike, out: str | os.PathLike | None = None,
     shards = sorted(set(states.shard.tolist()))
     bar = tqdm(total=len(states) * config.views, unit="view", disable=not show_progress, desc="render")
     sensor = make_depth_model(config.depth_model)
-    redraws = 0
+    redraws = _redraws_before(out)
     for k in shards:
         name = storage.shard_name(k)
         names.append(name)
