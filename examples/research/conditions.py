@@ -32,7 +32,7 @@ planes' mean offset (mm) and tilt (degrees) error against the recorded ones. One
 mode, on stdout.
 
     MUJOCO_GL=egl python examples/research/conditions.py --checkpoint assets/estimator_gat.safetensors \\
-        > docs/results/conditions_gat.jsonl
+        > docs/results/conditions_gat_v2.jsonl
 """
 
 from __future__ import annotations
