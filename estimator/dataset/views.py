@@ -60,8 +60,7 @@ class Views:
             if camera is None:
                 raise ValueError(f"sample {i} is of another side or table, which needs its camera, but neither it "
                                  "nor the dataset's manifest records one")
-            seen = camera if bool(np.all(plane == np.asarray(FLAT_TABLE))) else camera_in_table_frame(camera, plane)
-            projections[i] = (seen.scaled(factor) if factor != 1.0 else seen).normalized_projection()
+            projections[i] = camera_in_table_frame(camera, plane).scaled(factor).normalized_projection()
         return factors, projections
 
 
