@@ -27,7 +27,7 @@ from clothlift.core import machine
 from clothlift.core.camera import CameraModel
 from clothlift.core.grid import canonical_labels
 from clothlift.core.sensor import SensorModel
-from clothlift.core.storage import DatasetError, camera_of, open_dataset
+from clothlift.core.storage import DatasetError, camera_of, open_dataset, read_manifest
 from estimator.dataset.noise import depth_noise
 from estimator.dataset.occlusion import cutout, drop_pixels, occlude
 from estimator.dataset.rotation import check_rotatable, rotate_quarter_turns
@@ -378,14 +378,13 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
         if data.projections is not None:
             raise ValueError("rotate_prob turns images about the training camera's axis, but this data has views of "
                              "their own camera, table or side (already turned as rendered): leave rotate_prob at 0")
-        check_rotatable(open_dataset(directories[0], "train").camera)
+        check_rotatable(camera_of(manifest))
     if config.canonical_labels:
         data = dataclasses.replace(data, vertices=canonical_labels(data.vertices, model.template.vertices))
         if len(val):
             val = dataclasses.replace(val, vertices=canonical_labels(val.vertices, model.template.vertices))
     optimizer = torch.optim.Adam(model.parameters(), lr=config.lr)
-    shards = manifest if len(directories) == 1 else {"shards": [open_dataset(d).manifest["shards"]
-                                                                 for d in directories]}
+    shards = manifest if len(directories) == 1 else {"shards": [read_manifest(Path(d))["shards"] for d in directories]}
     progress = run.start(config.to_dict(), shards, model, optimizer, resume=config.resume,
                          free=RESUME_FREE, defaults=_defaults(), tensorboard=config.tensorboard)
     provenance = {"data": config.to_dict()["data"], "dataset_seed": manifest.get("seed"),
