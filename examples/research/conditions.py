@@ -42,6 +42,7 @@ import json
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -96,84 +97,80 @@ def render_rig(source: str | Path, out: str | Path, camera: CameraModel, plane: 
         ``out`` and ``{"rerender_max_diff_m": the largest |depth - stored depth| (m), the re-render's check where
         ``camera`` and ``plane`` are the source's; "in_view": the samples whose every vertex the camera sees}``.
     """
-    dataset = open_dataset(source)
-    manifest = dataset.manifest
-    scene = generator_from_dict(manifest["generator"]).scene
+    scene = generator_from_dict(storage.read_manifest(Path(source))["generator"]).scene
     scene = replace(scene, cloth=replace(scene.cloth, table_half_size=RIG_TABLE_HALF))
     sim = ClothSim(scene)
     depth_camera = DepthCamera(sim.model, scene.camera)
     seen_by = camera_in_table_frame(camera, plane)
     depth_camera.place(sim.model, sim.data, seen_by)
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    names, largest, in_view = [], 0.0, 0
-    for k, entry in enumerate(manifest["shards"]):
-        arrays = storage.shard_defaults(storage.read_shard(Path(source) / entry["file"], entry["sha256"]), manifest)
+    check = {"rerender_max_diff_m": 0.0, "in_view": 0}
+
+    def rendered(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         images = []
         for j, vertices in enumerate(arrays["vertices"]):
             sim.model.flex_radius[:] = arrays["material"][j, RADIUS]
             sim.set_state(vertices)
-            in_view += int(seen_by.in_view(vertices))
+            check["in_view"] += int(seen_by.in_view(vertices))
             images.append(depth_camera.render(sim.data))
         depth = np.stack(images)
-        largest = max(largest, float(np.abs(depth - arrays["depth"]).max()))
+        check["rerender_max_diff_m"] = max(check["rerender_max_diff_m"], float(np.abs(depth - arrays["depth"]).max()))
         n = len(depth)
-        arrays.update(depth=depth, camera=np.tile(camera.pack(), (n, 1)), table_plane=np.tile(plane, (n, 1)))
-        names.append(storage.shard_name(k))
-        storage.write_shard(out / names[-1], arrays)
+        return {**arrays, "depth": depth, "camera": np.tile(camera.pack(), (n, 1)),
+                "table_plane": np.tile(plane, (n, 1))}
+
+    copy_shards(source, out, rendered, rig={"camera": camera.to_dict(), "table_plane": [float(v) for v in plane]})
     depth_camera.close()
-    write_like(manifest, source, out, names, rig={"camera": camera.to_dict(), "table_plane": [float(v) for v in plane]})
-    return out, {"rerender_max_diff_m": largest, "in_view": in_view}
+    return Path(out), check
 
 
-def write_like(manifest: dict[str, Any], source: str | Path, out: Path, names: list[str], **extra: Any) -> None:
-    """The manifest of the shards ``names`` written into ``out`` from the dataset ``source`` (its ``manifest``),
-    with ``source``'s fields and ``extra``."""
-    fields = {k: v for k, v in manifest.items()
-              if k not in ("format_version", "seed", "num_samples", "split_fractions", "splits", "shards")}
-    fields.update(rendered_by="examples/research/conditions.py", rendered_from=str(source), **extra)
-    storage.write_manifest(out, storage.build_manifest(out, names, manifest["seed"], tuple(manifest["split_fractions"]),
-                                                       **fields))
+def copy_shards(source: str | Path, out: str | Path, change: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]],
+                **extra: Any) -> int:
+    """Each shard of the dataset ``source`` through ``change`` (its arrays to the arrays to write; a shard left
+    without samples is not written) into the dataset ``out``, whose manifest has ``source``'s fields and
+    ``extra``. Returns the samples written (0: nothing, not even the manifest)."""
+    manifest, out = storage.read_manifest(Path(source)), Path(out)
+    names, count = [], 0
+    for entry in manifest["shards"]:
+        arrays = change(storage.shard_defaults(storage.read_shard(Path(source) / entry["file"], entry["sha256"]),
+                                               manifest))
+        if len(arrays["depth"]):
+            out.mkdir(parents=True, exist_ok=True)
+            names.append(storage.shard_name(len(names)))
+            storage.write_shard(out / names[-1], arrays)
+            count += len(arrays["depth"])
+    if count:
+        fields = {k: v for k, v in manifest.items()
+                  if k not in ("format_version", "seed", "num_samples", "split_fractions", "splits", "shards")}
+        fields.update(rendered_by="examples/research/conditions.py", rendered_from=str(source), **extra)
+        storage.write_manifest(out, storage.build_manifest(out, names, manifest["seed"],
+                                                           tuple(manifest["split_fractions"]), **fields))
+    return count
 
 
 def sensor_copy(source: str | Path, out: str | Path) -> Path:
     """Every sample of ``source`` with its depth seen through the default `SensorModel` (image ``i`` of the
     dataset draws from ``(SENSOR_SEED, i)``), into the dataset ``out``."""
-    dataset = open_dataset(source)
-    manifest, sensor, out = dataset.manifest, SensorModel(), Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    names, index = [], 0
-    for k, entry in enumerate(manifest["shards"]):
-        arrays = storage.shard_defaults(storage.read_shard(Path(source) / entry["file"], entry["sha256"]), manifest)
-        seen = []
-        for image in arrays["depth"]:
-            seen.append(sensor.apply(image, np.random.default_rng([SENSOR_SEED, index])))
-            index += 1
-        arrays["depth"] = np.stack(seen)
-        names.append(storage.shard_name(k))
-        storage.write_shard(out / names[-1], arrays)
-    write_like(manifest, source, out, names, depth_model="sensor")
-    return out
+    sensor, index = SensorModel(), 0
+
+    def seen(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        nonlocal index
+        first, index = index, index + len(arrays["depth"])
+        return {**arrays, "depth": np.stack([sensor.apply(image, np.random.default_rng([SENSOR_SEED, first + j]))
+                                             for j, image in enumerate(arrays["depth"])])}
+
+    copy_shards(source, out, seen, depth_model="sensor")
+    return Path(out)
 
 
 def band_copy(source: str | Path, out: str | Path, band: tuple[float, float]) -> tuple[Path, int]:
     """The samples of ``source`` whose bending rigidity (N m) lies in ``[low, high)``, into the dataset ``out``,
     and their count (0: nothing written)."""
-    dataset = open_dataset(source)
-    manifest, out = dataset.manifest, Path(out)
-    names, count = [], 0
-    for entry in manifest["shards"]:
-        arrays = storage.shard_defaults(storage.read_shard(Path(source) / entry["file"], entry["sha256"]), manifest)
+    def in_band(arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         bending = arrays["material"][:, BENDING]
         keep = (bending >= np.float32(band[0])) & (bending < np.float32(band[1]))
-        if keep.any():
-            out.mkdir(parents=True, exist_ok=True)
-            names.append(storage.shard_name(len(names)))
-            storage.write_shard(out / names[-1], {k: v[keep] for k, v in arrays.items()})
-            count += int(keep.sum())
-    if count:
-        write_like(manifest, source, out, names, bending_band=list(band))
-    return out, count
+        return {k: v[keep] for k, v in arrays.items()}
+
+    return Path(out), copy_shards(source, out, in_band, bending_band=list(band))
 
 
 def dataset_status(directory: str | Path) -> tuple[bool, int]:
