@@ -11,8 +11,9 @@ repeats after warm-up, the batch-1 calls of all models of a preset taking turns 
 ``{default}_over_{arch}_{preset}_batch1_latency_ratio`` for every other arch, e.g.
 ``gat_over_mlp_default_batch1_latency_ratio`` (a ratio from one run, comparable across CPUs). The shipped
 checkpoint's `ClothStateEstimator.predict` at batch 1 and one torch thread, without the fit to the depth, with
-it and as by default (`time_predict`): ``predict_{plain,fit,default}_batch1_ms`` / ``_hz`` and
-``predict_fit_over_plain_batch1_latency_ratio``.
+it, as by default and as by default with the mean of eight turns of the world (`time_predict`):
+``predict_{plain,fit,default,symmetries8}_batch1_ms`` / ``_hz``, ``predict_fit_over_plain_batch1_latency_ratio``
+and ``predict_symmetries8_over_default_batch1_latency_ratio``.
 """
 
 from __future__ import annotations
@@ -99,9 +100,10 @@ def heap_depth(camera: Any, seed: int = 0) -> np.ndarray:
 
 def time_predict(repeats: int = 50) -> dict[str, float]:
     """Batch-1 ``ClothStateEstimator.predict`` of the shipped GAT on `heap_depth`, without the fit to the depth
-    (``fit=False``, the nominal table), with it, and as by default (the fitted table and the fit), the calls
-    taking turns (one torch thread): ``predict_{plain,fit,default}_batch1_ms`` / ``_hz`` and
-    ``predict_fit_over_plain_batch1_latency_ratio``."""
+    (``fit=False``, the nominal table), with it, as by default (the fitted table and the fit) and so with
+    ``symmetries=8``, the calls taking turns (one torch thread): ``predict_{plain,fit,default,symmetries8}_batch1_ms``
+    / ``_hz`` and the ratios ``predict_fit_over_plain`` and ``predict_symmetries8_over_default``
+    ``_batch1_latency_ratio``."""
     from estimator.inference.state_estimator import ClothStateEstimator
 
     threads = torch.get_num_threads()
@@ -110,7 +112,8 @@ def time_predict(repeats: int = 50) -> dict[str, float]:
         est = ClothStateEstimator.default()
         depth = heap_depth(est.camera)
         calls = {"plain": lambda: est.predict(depth, table="nominal", fit=False),
-                 "fit": lambda: est.predict(depth, table="nominal"), "default": lambda: est.predict(depth)}
+                 "fit": lambda: est.predict(depth, table="nominal"), "default": lambda: est.predict(depth),
+                 "symmetries8": lambda: est.predict(depth, symmetries=8)}
         for call in calls.values():
             call()
         times: dict[str, list[float]] = {name: [] for name in calls}
@@ -124,6 +127,8 @@ def time_predict(repeats: int = 50) -> dict[str, float]:
         median = float(np.median(values))
         out[f"predict_{name}_batch1_ms"], out[f"predict_{name}_batch1_hz"] = median * 1e3, 1.0 / median
     out["predict_fit_over_plain_batch1_latency_ratio"] = out["predict_fit_batch1_ms"] / out["predict_plain_batch1_ms"]
+    out["predict_symmetries8_over_default_batch1_latency_ratio"] = (out["predict_symmetries8_batch1_ms"]
+                                                                    / out["predict_default_batch1_ms"])
     return out
 
 

@@ -19,6 +19,8 @@ Inputs:
   the estimator.
 - ``--table fit`` (default) fits the table plane to the depth and predicts in the table's frame; ``nominal``
   takes the rig's z = 0 as the table.
+- ``--symmetries 8`` averages the predictions of the world turned and mirrored through the square's eight
+  symmetries (`estimator.inference.symmetries`): 8 network passes.
 
 Output ``--out MESH``: ``.npz`` with ``vertices`` ``(V, 3)`` float32 m in the table's frame (its top at z = 0),
 ``faces`` ``(F, 3)``, ``grid_n``, ``table_plane`` ``(4,)`` (the plane used, ``(nx, ny, nz, d)`` in the rig's frame),
@@ -235,9 +237,10 @@ def _predict(args: argparse.Namespace) -> int:
     if args.table == "nominal":  # the training camera itself also suits a checkpoint of framing "camera"
         same = est.camera is not None and not est.camera.same_view(camera)
         vertices = np.asarray(est.predict(depth, None if same else camera, table="nominal",
-                                          cloth_side=args.cloth_side))[0]
+                                          cloth_side=args.cloth_side, symmetries=args.symmetries))[0]
     else:
-        vertices = np.asarray(est.predict(depth, camera, table=plane, cloth_side=args.cloth_side))[0]
+        vertices = np.asarray(est.predict(depth, camera, table=plane, cloth_side=args.cloth_side,
+                                          symmetries=args.symmetries))[0]
     faces = grid_faces(est.grid_n)
     silhouette = float(silhouette_errors(vertices[None], depth[None], [camera], plane[None], above=ABOVE)[0])
     observed = valid & (depth > 0) & (heights > ABOVE)
@@ -278,6 +281,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                    help="PNG or .npy of the cloth's region (nonzero: cloth), for clutter [default: none]")
     p.add_argument("--table", choices=("fit", "nominal"), default="fit",
                    help="fit the table plane to the depth, or take the rig's z = 0")
+    p.add_argument("--symmetries", type=int, choices=(1, 4, 8), default=1,
+                   help="average the predictions of the world turned by quarter turns (4) and mirrored (8): "
+                        "slower, a little closer (estimator.inference.symmetries) [default: 1, none]")
     p.add_argument("--checkpoint", metavar="CKPT", default=None,
                    help="CKPT.safetensors with CKPT.json beside it [default: the shipped GAT]")
     p.add_argument("--out", metavar="MESH", default=None,

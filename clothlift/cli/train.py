@@ -89,6 +89,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     result = evaluate(args.checkpoint, args.data, args.split, seed=args.seed, max_samples=args.max_samples,
                       batch_size=args.batch_size, device=args.device, table=args.table, depth_fit=args.depth_fit,
+                      symmetries=args.symmetries,
                       refine=RefineConfig(steps=args.refine_steps) if args.refine_steps else None)
     if args.figures:
         result["figures"] = [str(p) for p in write_figures(args.checkpoint, args.data, args.figures, args.split,
@@ -96,7 +97,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.baseline:
         result["baseline"] = evaluate(args.baseline, args.data, args.split, seed=args.seed,
                                       max_samples=args.max_samples, batch_size=args.batch_size, device=args.device,
-                                      table=args.table, depth_fit=args.depth_fit)
+                                      table=args.table, depth_fit=args.depth_fit, symmetries=args.symmetries)
     if args.json:
         json.dump(result, sys.stdout, indent=1)
         print()
@@ -209,5 +210,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--depth-fit", action="store_true",
                    help="score the predictions after the fit to the depth, as predict() gives them by default "
                         "(estimator.inference.depth_fit) [default: the network's meshes]")
+    p.add_argument("--symmetries", type=int, choices=(1, 4, 8), default=1,
+                   help="average the predictions of the world turned by quarter turns (4) and mirrored (8), as "
+                        "predict(symmetries=) does (estimator.inference.symmetries) [default: 1, none]")
     p.set_defaults(func=_evaluate)
 

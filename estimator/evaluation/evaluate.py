@@ -126,7 +126,7 @@ def _groups(est: ClothStateEstimator, views: Views) -> list[tuple[CameraModel | 
 
 
 def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, table: str = "nominal",
-                  batch_size: int = 64, device: str = "cpu", depth_fit: bool = False
+                  batch_size: int = 64, device: str = "cpu", depth_fit: bool = False, symmetries: int = 1
                   ) -> tuple[np.ndarray, np.ndarray | None, int]:
     """Predict every sample as it was recorded.
 
@@ -138,6 +138,7 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
         batch_size: images a model call.
         device: torch device of `predict_batched`.
         depth_fit: fit each prediction to its depth (`estimator.inference.depth_fit`, `predict(fit=True)`).
+        symmetries: average over this many turns of the world (`estimator.inference.symmetries`; 1: none).
 
     Returns:
         ``(pred, planes, failures)``: ``(N, V, 3)`` float32 metres, in the rig's frame (``"nominal"``) or each
@@ -150,7 +151,7 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
     planes = np.tile(np.asarray(FLAT_TABLE, dtype=np.float64), (len(depth), 1)) if table == "fit" else None
     failures = 0
     for camera, side, indices in _groups(est, views):
-        if table == "nominal" and camera is None and side is None and not depth_fit:
+        if table == "nominal" and camera is None and side is None and not depth_fit and symmetries == 1:
             pred[indices] = predict_batched(est.model, depth[indices], batch_size, device)
             continue
         if planes is not None:
@@ -162,7 +163,8 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
         for start in range(0, len(indices), batch_size):
             chunk = indices[start:start + batch_size]
             spec: str | np.ndarray = "nominal" if planes is None else planes[chunk]
-            pred[chunk] = np.asarray(est.predict(depth[chunk], camera, table=spec, cloth_side=side, fit=depth_fit))
+            pred[chunk] = np.asarray(est.predict(depth[chunk], camera, table=spec, cloth_side=side, fit=depth_fit,
+                                                 symmetries=symmetries))
     return pred, planes, failures
 
 
@@ -237,7 +239,8 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
              levels: tuple[float, ...] = LEVELS, shapes: tuple[str, ...] = SHAPES, seed: int = 0,
              max_samples: int | None = None, batch_size: int = 64, device: str = "cpu",
              refine: RefineConfig | None = None, surface: bool = True, table: str = "nominal",
-             missing: tuple[float, ...] = MISSING_SHARES, depth_fit: bool = False) -> dict[str, Any]:
+             missing: tuple[float, ...] = MISSING_SHARES, depth_fit: bool = False, symmetries: int = 1
+             ) -> dict[str, Any]:
     """Metrics of a checkpoint on a dataset split, each sample read as it was recorded (the module docstring).
 
     Args:
@@ -262,6 +265,8 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         missing: shares of the pixels made missing for the ``"missing"`` rows (empty: none).
         depth_fit: score the predictions after the fit to the depth (`estimator.inference.depth_fit`), as
             `ClothStateEstimator.predict` gives them by default.
+        symmetries: average the predictions of this many turns of the world (1, 4 or 8,
+            `estimator.inference.symmetries`; ``predict(symmetries=)``).
 
     Returns:
         ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "edge_strain": ratio, "trtm_l1_cm": cm,
@@ -291,7 +296,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     labels = scored_labels(vertices, views, table)
 
     def predicted(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, int]:
-        return predict_views(est, x, views, table, batch_size, device, depth_fit)
+        return predict_views(est, x, views, table, batch_size, device, depth_fit, symmetries)
 
     pred, fitted, failures = predicted(depth)
     clean = summary(pred, labels, surface, sides)

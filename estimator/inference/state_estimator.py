@@ -18,6 +18,7 @@ from estimator.inference.depth_fit import DepthFitConfig, fit_to_depth
 from estimator.inference.depth_input import check_depth, fill_missing
 from estimator.inference.refine import RefineConfig, refine_to_depth
 from estimator.inference.sizes import size_factor
+from estimator.inference.symmetries import check_count, mean_of_turns, turned_projections
 from estimator.network.checkpoint import CANONICAL, check_fits, checkpoint_paths, label_convention, load_checkpoint
 from estimator.network.config import ModelConfig
 from estimator.network.model import EstimatorModel
@@ -251,7 +252,7 @@ class ClothStateEstimator:
 
     def predict(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None, *,
                 table: TableSpec = "auto", cloth_side: float | None = None,
-                fit: bool | DepthFitConfig = True) -> np.ndarray | torch.Tensor:
+                fit: bool | DepthFitConfig = True, symmetries: int = 1) -> np.ndarray | torch.Tensor:
         """Estimate the cloth's vertices.
 
         Args:
@@ -277,6 +278,9 @@ class ClothStateEstimator:
                 (`estimator.inference.depth_fit.fit_to_depth`, about a network pass's time; True (the default),
                 its settings, or False for the network's mesh alone), with the camera the depth is read with (the
                 checkpoint's or ``camera``; none known: no fit).
+            symmetries: 1 (the default), or 4 or 8: average the predictions of the world turned by quarter turns
+                about the table's vertical axis (and mirrored), `estimator.inference.symmetries`; ``symmetries``
+                times the network's time, framing ``"cloth"`` checkpoints that know the camera only.
 
         Returns:
             ``(B, V, 3)`` float32 vertex positions in metres, row-major grid order (``B = 1`` for a single
@@ -301,12 +305,14 @@ class ClothStateEstimator:
                                  "records its camera (or camera=); this one reads its training cloth only")
             if not isinstance(table, str):  # the plane n . x = d in the scaled world: n . x = factor d
                 table = np.asarray(table, dtype=np.float64) * np.array([1.0, 1.0, 1.0, factor])
-            out = self.predict(depth * factor, view.scaled(factor), table=table, fit=fit)
+            out = self.predict(depth * factor, view.scaled(factor), table=table, fit=fit, symmetries=symmetries)
             return out / factor
         x, projection = self._as_batch(depth, camera)
         cameras = None if _is_nominal(table) else self._cameras(depth, camera, table)
         with torch.inference_mode():
-            if cameras is None:
+            if symmetries != 1:
+                out = self._turned(x, projection, cameras, symmetries)
+            elif cameras is None:
                 out = self.model(x, projection=projection)
             else:  # one camera an image
                 out = torch.cat([self.model(x[i:i + 1], projection=self._projection(c))
@@ -322,6 +328,26 @@ class ClothStateEstimator:
                                                   config) for i in range(len(meshes))])
             out = torch.from_numpy(fitted).to(out.device)
         return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
+
+    def _turned(self, x: torch.Tensor, projection: torch.Tensor | None, cameras: list[CameraModel] | None,
+                symmetries: int) -> torch.Tensor:
+        """The mean of the model's predictions of ``x`` ``(B, H, W)`` in the world turned by ``symmetries`` table
+        symmetries (`estimator.inference.symmetries`): ``(B, V, 3)`` metres. ``cameras``: each image's camera in its
+        table's frame, else ``projection`` (None: the training camera) for all."""
+        count = check_count(symmetries)
+        if cameras is not None:
+            seen = torch.stack([self._projection(c) for c in cameras])  # type: ignore[misc]
+        else:
+            if projection is None:
+                if self.config.framing != "cloth" or self.camera is None:
+                    raise ValueError("symmetries need a framing 'cloth' checkpoint that records its camera (or "
+                                     "camera=): the world is turned through the camera")
+                projection = self._projection(self.camera)
+            assert projection is not None
+            seen = projection.expand(len(x), 3, 4)
+        turned = turned_projections(seen, count).reshape(-1, 3, 4)
+        out = self.model(x.repeat_interleave(count, dim=0), projection=turned)
+        return mean_of_turns(out.reshape(len(x), count, *out.shape[1:]), self.grid_n)
 
     def _projection(self, camera: CameraModel | None) -> torch.Tensor | None:
         """``camera``'s ``(3, 4)`` normalised projection on the model's device (None for None)."""

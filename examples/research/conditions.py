@@ -22,7 +22,8 @@ once with ``table="fit"`` (the plane fitted to each image; scored in the table's
   bending band of `BANDS`, the last of them held out of training.
 - ``side_0.3``, ``side_0.6``, ``stiff_band``: generated datasets of fresh seeds (``--generated``): 0.3 m and
   0.6 m cloths and the stiff material band (held out of training), other states than the clean row's; each sample
-  is read at its own side. ``--depth-fit`` scores every row after the fit to the depth.
+  is read at its own side. ``--depth-fit`` scores every row after the fit to the depth, ``--symmetries 8`` the mean of
+  the world's eight turns (`estimator.inference.symmetries`), ``--tables fit`` only the fitted table.
 
 A generated dataset is evaluated when its manifest says it is complete; with ``--partial`` one still being
 generated is evaluated on its finished shards (copied with a manifest into ``--work``; ``n`` says how many).
@@ -204,11 +205,12 @@ def partial_copy(directory: str | Path, out: str | Path) -> Path:
     return out
 
 
-def score(checkpoint: str, data: str | Path, table: str, depth_fit: bool = False) -> dict[str, Any]:
+def score(checkpoint: str, data: str | Path, table: str, depth_fit: bool = False, symmetries: int = 1
+          ) -> dict[str, Any]:
     """The clean figures of ``checkpoint`` on every sample of ``data`` read on ``table`` (after the fit to the
-    depth with ``depth_fit``)."""
+    depth with ``depth_fit``, averaged over ``symmetries`` turns of the world)."""
     result = evaluate(checkpoint, data, "all", levels=(0.0,), shapes=(), surface=False, table=table, missing=(),
-                      depth_fit=depth_fit)
+                      depth_fit=depth_fit, symmetries=symmetries)
     row = {"n": result["num_samples"], "mve_sym_cm": result["mve_sym_cm"], "trtm_l1_cm": result["trtm_l1_cm"],
            "silhouette_pct": result.get("silhouette_pct"), "views": result["views"]}
     if "table_fit" in result:
@@ -233,6 +235,10 @@ def main() -> None:
                         help="evaluate only the rows whose name starts with one of these (and the clean row)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--depth-fit", action="store_true", help="score the predictions after the fit to the depth")
+    parser.add_argument("--symmetries", type=int, choices=(1, 4, 8), default=1,
+                        help="average the predictions of this many turns of the world (predict(symmetries=))")
+    parser.add_argument("--tables", nargs="+", choices=READ_TABLES, default=list(READ_TABLES),
+                        help="the table modes to read each row on")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     work = Path(args.work)
@@ -273,10 +279,10 @@ def main() -> None:
     if args.only is not None:
         rows = [r for r in rows if r[0] == "clean" or r[0].startswith(tuple(args.only))]
     for name, path, extra in rows:
-        for table in READ_TABLES:
+        for table in args.tables:
             started = time.perf_counter()
-            row = {"condition": name, "table": table, "depth_fit": args.depth_fit, "data": str(path), **extra,
-                   **score(args.checkpoint, path, table, args.depth_fit)}
+            row = {"condition": name, "table": table, "depth_fit": args.depth_fit, "symmetries": args.symmetries,
+                   "data": str(path), **extra, **score(args.checkpoint, path, table, args.depth_fit, args.symmetries)}
             if name == "clean":
                 clean[table] = row
             base = clean[table]

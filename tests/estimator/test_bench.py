@@ -12,3 +12,5 @@ def test_bench_reports_the_real_time_key():
     assert result["predict_fit_batch1_ms"] > 0 and result["predict_default_batch1_hz"] > 0
     assert result["predict_fit_over_plain_batch1_latency_ratio"] == (result["predict_fit_batch1_ms"]
                                                                      / result["predict_plain_batch1_ms"])
+    assert result["predict_symmetries8_over_default_batch1_latency_ratio"] == (
+        result["predict_symmetries8_batch1_ms"] / result["predict_default_batch1_ms"])
