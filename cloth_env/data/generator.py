@@ -146,7 +146,10 @@ def generator_from_dict(d: dict[str, Any]) -> GeneratorConfig:
     names load, `RENAMED`)."""
     fields = tuples_from_lists({k: v for k, v in upgrade_config_dict(d).items() if k not in ("scene", "materials")})
     if "scene" in d:
-        fields["scene"] = scene_from_dict(d["scene"])
+        cloth = d["scene"].get("cloth", {})
+        if "held_plate_substeps" not in cloth and (d.get("materials") is not None or cloth.get("bending", 0) > 0):
+            cloth = {**cloth, "held_plate_substeps": 0}  # a record from before the field: no substep added
+        fields["scene"] = scene_from_dict({**d["scene"], "cloth": cloth})
     if d.get("materials") is not None:
         fields["materials"] = material_ranges(d["materials"])
     return GeneratorConfig(**fields)

@@ -186,6 +186,8 @@ class StartStateSource:
         """The cache directory of this pool (``"cache"`` source)."""
         # the key of a pool does not change with a rename, or with a field added at its default
         cloth = _without_added(asdict(self.generator.scene.cloth), ClothConfig())
+        if not self.generator.draws_cloth and self.generator.scene.cloth.bending <= 0:
+            cloth.pop("held_plate_substeps", None)  # it changes nothing on a cloth without bending
         gen = {k: v for k, v in asdict(self.generator).items() if k not in ("scene", "shard_size", "split_fractions")}
         gen = {OLD_NAMES.get(k, k): v for k, v in _without_added(gen, GeneratorConfig()).items()}
         key_doc = {"version": CACHE_VERSION, "cloth": cloth, "camera": asdict(self.generator.scene.camera),

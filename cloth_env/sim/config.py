@@ -83,6 +83,9 @@ class ClothConfig:
     timestep: float = 0.005
     """Physics time step (s); a longer step lets settled heaps stretch their edges more (the step sweep in
     `docs/experiments.md`, "Physics and material")."""
+    held_plate_substeps: int = 1
+    """Substeps added while held to a cloth whose bending plate needs more than one (`substeps`). Records
+    written without this field held such cloths at their plate's substeps (`generator_from_dict` reads them so)."""
     held_substeps: int = 2
     """Physics substeps per ``timestep`` while a gripper holds the cloth, each with the timestep and the
     edge and grasp ``solref`` time constants divided by this (MuJoCo allows a time constant down to two
@@ -145,7 +148,10 @@ class ClothConfig:
         (``fine_substeps`` for a cloth finer than ``fine_spacing``); for a cloth with bending at least
         ``bending_substeps`` unheld, and as many as an explicit plate's stability needs: its highest bending
         frequency grows as sqrt(D / density) / spacing^2, so the step shrinks with it, from the reference of
-        `BENDING_STABLE` (a stiff 0.5 m cloth stable at 2.5 ms)."""
+        `BENDING_STABLE` (a stiff 0.5 m cloth stable at 2.5 ms). While held, a plate that needs more than one
+        substep takes ``held_plate_substeps`` more than it needs: a stiff fold that pulls free springs harder, and
+        at its plate's two substeps a stiff 0.6 m cloth's held edges reached 1.15x rest (`docs/results.md`,
+        "Materials and sizes")."""
         fine = self.spacing < self.fine_spacing * (self.timestep / 0.005) ** 2
         least = self.held_substeps if holding else self.fine_substeps if fine else 1
         if self.bending > 0 and not holding:
@@ -155,7 +161,8 @@ class ClothConfig:
         spacing, d_over_rho, step = BENDING_STABLE
         density = self.mass / self.side ** 2
         need = (spacing / self.spacing) ** 2 * (self.bending / density / d_over_rho) ** 0.5 * self.timestep / step
-        return max(least, int(np.ceil(need - 1e-9)))
+        plate = int(np.ceil(need - 1e-9))
+        return max(least, plate + self.held_plate_substeps if holding and plate > 1 else plate)
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,12 @@
 """The physics envelope of a cloth material: generator samples of one material and side, with the edge stretch
 while held and settled, the creep after settling, the cost, and the shape figures that tell materials apart.
 
-For each ``--material`` (a name of `cloth_env.sim.material.MATERIALS`) at ``--side`` it runs shard 0 of
+For each ``--material`` (a name of `cloth_env.sim.material.MATERIALS` at ``--side``, or ``random``: a material and
+side drawn per sequence as ``clothlift generate --material random --cloth-side 0.25:0.6`` draws them) it runs shard 0 of
 ``--seed`` for ``--samples`` samples and prints one JSON line: the worst edge over rest of every held physics
 step (`examples/research/probe_held_stretch.py`), the settled samples' longest edge (median, worst), the largest
-vertex move in 1 s of further simulation after each sample (creep, mm), the CPU seconds a sample, and the
+vertex move in 1 s of further simulation after each settle (creep, mm; and how many settles ran into the generator's
+``settle_max_time`` cap, and the creep of those that did not), the CPU seconds a sample, and the
 median and IQR of the shape figures (top height, mean height, coverage, depth-image curvature). With two
 materials it also prints the shape table: a figure tells the two apart when the medians differ by more than
 the IQR of both groups pooled. ``--cost N`` instead measures the CPU seconds a sample of the default cloth and of
@@ -54,36 +56,65 @@ def envelope(material: str, side: float, samples: int, seed: int) -> dict[str, A
     from cloth_env.sim.simulator import ClothSim
     from clothlift.core.grid import TemplateGraph
 
-    cloth = MATERIALS[material].cloth(side)
-    config = GeneratorConfig(scene=SceneConfig(cloth=cloth))
-    sim = ClothSim(config.scene)
-    camera = DepthCamera(sim.model, config.scene.camera)
-    tally = watch_held_steps(sim, 1.10, lambda: "held")
+    if material == "random":  # a material and side drawn per sequence, as `clothlift generate` draws them
+        from cloth_env.sim.material import SIDE_RANGE, MaterialRanges
+
+        cloth = SceneConfig().cloth
+        config = GeneratorConfig(materials=MaterialRanges(), cloth_sides=SIDE_RANGE)
+    else:
+        cloth = MATERIALS[material].cloth(side)
+        config = GeneratorConfig(scene=SceneConfig(cloth=cloth))
+    tallies: list[dict[str, Any]] = []
     creep: list[float] = []
-    settle = sim.settle
+    capped: list[bool] = []
 
-    def settle_and_measure(*args: Any, **kwargs: Any) -> float:
-        out = settle(*args, **kwargs)
-        before, snapshot = sim.vertices(), sim.snapshot()
-        sim.step(int(round(1.0 / sim.cloth.timestep)))
-        creep.append(1e3 * float(np.linalg.norm(sim.vertices() - before, axis=1).max()))
-        sim.restore(snapshot)
-        return out
+    def instrument(sim: ClothSim) -> None:  # every sim the generator builds (one a drawn cloth)
+        tallies.append(watch_held_steps(sim, 1.10, lambda: "held"))
+        settle = sim.settle
 
-    sim.settle = settle_and_measure  # type: ignore[method-assign]
-    started = time.process_time()
-    arrays, cut = generate_shard(sim, camera, config, seed, 0, samples)
-    cpu = time.process_time() - started
-    camera.close()
-    stretch = TemplateGraph(cloth.grid_n, side).edge_stretch(arrays["vertices"]).max(axis=1)
+        def settle_and_measure(*args: Any, **kwargs: Any) -> float:
+            out = settle(*args, **kwargs)
+            before, snapshot = sim.vertices(), sim.snapshot()
+            sim.step(int(round(1.0 / sim.cloth.timestep)))
+            creep.append(1e3 * float(np.linalg.norm(sim.vertices() - before, axis=1).max()))
+            capped.append(out >= config.settle_max_time - 1e-9)
+            sim.restore(snapshot)
+            return out
+
+        sim.settle = settle_and_measure  # type: ignore[method-assign]
+
+    build = ClothSim.__init__
+
+    def instrumented(self: ClothSim, *args: Any, **kwargs: Any) -> None:
+        build(self, *args, **kwargs)
+        instrument(self)
+
+    ClothSim.__init__ = instrumented  # type: ignore[method-assign]
+    try:
+        sim = ClothSim(config.scene)
+        camera = DepthCamera(sim.model, config.scene.camera)
+        started = time.process_time()
+        arrays, cut = generate_shard(sim, camera, config, seed, 0, samples)
+        cpu = time.process_time() - started
+        camera.close()
+    finally:
+        ClothSim.__init__ = build  # type: ignore[method-assign]
+    tally = {"worst": max(t["worst"] for t in tallies)}
+    sides = np.broadcast_to(np.asarray(arrays.get("cloth_side", side), dtype=np.float64), (len(arrays["depth"]),))
+    stretch = np.array([TemplateGraph(cloth.grid_n, float(s)).edge_stretch(v[None]).max()
+                        for v, s in zip(arrays["vertices"], sides, strict=True)])
     table = float(config.scene.camera.position[2])
-    figures = [shape_figures(v, d, side, cloth.grid_n, table) for v, d in zip(arrays["vertices"], arrays["depth"],
-                                                                          strict=True)]
-    return {"material": material, "side": side, "bending": cloth.bending, "substeps": cloth.substeps(False),
+    figures = [shape_figures(v, d, float(s), cloth.grid_n, table)
+               for v, d, s in zip(arrays["vertices"], arrays["depth"], sides, strict=True)]
+    drawn = material == "random"
+    return {"material": material, "side": None if drawn else side, "bending": None if drawn else cloth.bending,
+            "substeps": None if drawn else cloth.substeps(False),
             "samples": len(stretch), "seed": seed, "cut": cut, "cpu_s_per_sample_with_creep": cpu / len(stretch),
             "worst_held": float(tally["worst"]), "settled_median": float(np.median(stretch)),
             "settled_worst": float(stretch.max()), "creep_mm_median": float(np.median(creep)),
-            "creep_mm_max": float(max(creep)), "figures": {k: [f[k] for f in figures] for k in FIGURES}}
+            "creep_mm_max": float(max(creep)), "settles": len(creep), "settles_capped": int(sum(capped)),
+            "creep_mm_max_not_capped": max([c for c, cap in zip(creep, capped, strict=True) if not cap], default=None),
+            "figures": {k: [f[k] for f in figures] for k in FIGURES}}
 
 
 def shape_table(a: dict[str, Any], b: dict[str, Any]) -> list[dict[str, Any]]:

@@ -35,6 +35,8 @@ def test_the_default_material_is_the_default_cloth_and_the_ends_differ():
     assert fine.substeps(False) == 2 and fine.substeps(True) == 2 and ClothConfig(side=0.36).substeps(False) == 1
     thesis = ClothConfig(grid_n=51, timestep=0.0025)  # 10 mm edges at half the step: as stiff as the default
     assert thesis.substeps(False) == 1 and thesis.substeps(True) == 2
+    assert stiff.substeps(True) == stiff.substeps(False) + 1  # a plate at its limit steps once more while held
+    assert MATERIALS["soft"].cloth(0.5).substeps(True) == 2
     record = material_record(stiff)
     assert record.shape == (len(storage.MATERIAL_KEYS),) and record[0] == pytest.approx(stiff.bending)
 
@@ -164,3 +166,18 @@ def test_trtm_l1_and_the_silhouette_error(tmp_path):
     right = silhouette_errors(truth, depth, cameras, planes)
     wrong = silhouette_errors(truth + np.array([0.08, 0.0, 0.0], np.float32), depth, cameras, planes)
     assert (right < 15).all() and (wrong > 2 * right + 10).all()
+
+
+def test_records_from_before_the_held_plate_substep_load_as_they_ran():
+    from dataclasses import asdict
+
+    from cloth_env.data.generator import generator_from_dict
+
+    def record(config: GeneratorConfig) -> dict:
+        doc = json.loads(json.dumps(asdict(config)))
+        del doc["scene"]["cloth"]["held_plate_substeps"]
+        return doc
+
+    assert generator_from_dict(record(DRAWN)).scene.cloth.held_plate_substeps == 0  # drawn cloths: as generated
+    assert generator_from_dict(record(GeneratorConfig())) == GeneratorConfig()  # no bending: nothing changes
+    assert generator_from_dict(json.loads(json.dumps(asdict(DRAWN)))) == DRAWN
