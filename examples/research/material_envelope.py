@@ -114,6 +114,7 @@ def envelope(material: str, side: float, samples: int, seed: int) -> dict[str, A
             "settled_worst": float(stretch.max()), "creep_mm_median": float(np.median(creep)),
             "creep_mm_max": float(max(creep)), "settles": len(creep), "settles_capped": int(sum(capped)),
             "creep_mm_max_not_capped": max([c for c, cap in zip(creep, capped, strict=True) if not cap], default=None),
+            "creep_mm_max_capped": max([c for c, cap in zip(creep, capped, strict=True) if cap], default=None),
             "figures": {k: [f[k] for f in figures] for k in FIGURES}}
 
 
