@@ -40,6 +40,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from estimator.inference.symmetries import COUNTS
+
 if TYPE_CHECKING:
     from clothlift.core.camera import CameraModel
 
@@ -281,7 +283,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                    help="PNG or .npy of the cloth's region (nonzero: cloth), for clutter [default: none]")
     p.add_argument("--table", choices=("fit", "nominal"), default="fit",
                    help="fit the table plane to the depth, or take the rig's z = 0")
-    p.add_argument("--symmetries", type=int, choices=(1, 4, 8), default=1,
+    p.add_argument("--symmetries", type=int, choices=COUNTS, default=1,
                    help="average the predictions of the world turned by quarter turns (4) and mirrored (8): "
                         "slower, a little closer (estimator.inference.symmetries) [default: 1, none]")
     p.add_argument("--checkpoint", metavar="CKPT", default=None,

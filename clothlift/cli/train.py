@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from clothlift.cli.common import HelpFormatter
+from estimator.inference.symmetries import COUNTS
 from estimator.network.archs import ARCHS, DEFAULT_ARCH
 
 
@@ -210,7 +211,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--depth-fit", action="store_true",
                    help="score the predictions after the fit to the depth, as predict() gives them by default "
                         "(estimator.inference.depth_fit) [default: the network's meshes]")
-    p.add_argument("--symmetries", type=int, choices=(1, 4, 8), default=1,
+    p.add_argument("--symmetries", type=int, choices=COUNTS, default=1,
                    help="average the predictions of the world turned by quarter turns (4) and mirrored (8), as "
                         "predict(symmetries=) does (estimator.inference.symmetries) [default: 1, none]")
     p.set_defaults(func=_evaluate)

@@ -8,16 +8,21 @@ brings each prediction back, each is relabelled by the grid symmetry that brings
 turned square grid is the same grid with its vertices renamed), and the mean is the estimate. The eight
 predictions see the same pixels through differently turned filters, so their mean has less of each one's error
 (`docs/results.md`, "Test-time symmetries"). It costs a model call on ``count`` images for each image.
+
+Importing this module does not load torch (the command line reads `COUNTS` for its choices).
 """
 
 from __future__ import annotations
 
 import functools
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from clothlift.core.grid import grid_symmetries
+
+if TYPE_CHECKING:
+    import torch
 
 COUNTS = (1, 4, 8)
 """How many symmetries an estimate may average: the identity, the four quarter turns, or those and their mirror
@@ -41,6 +46,8 @@ def table_symmetries() -> np.ndarray:
 def turned_projections(projection: torch.Tensor, count: int) -> torch.Tensor:
     """``(B, 3, 4)`` normalised projections -> ``(B, count, 3, 4)``: the same cameras seeing the world mapped by
     each of the first ``count`` `table_symmetries` (``P g^-1``)."""
+    import torch
+
     g = torch.zeros(count, 4, 4, dtype=torch.float64, device=projection.device)
     g[:, :3, :3] = torch.from_numpy(table_symmetries()[:count]).to(projection.device).transpose(-1, -2)  # g^-1
     g[:, 3, 3] = 1.0
@@ -50,6 +57,8 @@ def turned_projections(projection: torch.Tensor, count: int) -> torch.Tensor:
 def mean_of_turns(meshes: torch.Tensor, grid_n: int) -> torch.Tensor:
     """``(B, count, V, 3)`` predictions of the turned worlds (m) -> ``(B, V, 3)``: each brought back, relabelled by
     the grid symmetry closest to the first's labelling, and averaged."""
+    import torch
+
     count = meshes.shape[1]
     g = torch.from_numpy(table_symmetries()[:count]).to(meshes)
     back = torch.einsum("bkvj,kji->bkvi", meshes, g)  # x = g^-1 x_g, with g orthogonal: x^T = x_g^T g
