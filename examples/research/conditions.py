@@ -62,6 +62,7 @@ from clothlift.core.storage import open_dataset
 from clothlift.core.table import camera_in_table_frame
 from estimator.evaluation.evaluate import evaluate
 from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, READ_TABLES
+from estimator.inference.symmetries import COUNTS
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from table_frame import OFFSETS  # noqa: E402
@@ -232,10 +233,10 @@ def main() -> None:
     parser.add_argument("--partial", action="store_true",
                         help="also evaluate generated datasets still being written, on their finished shards")
     parser.add_argument("--only", nargs="*", default=None, metavar="PREFIX",
-                        help="evaluate only the rows whose name starts with one of these (and the clean row)")
+                        help="render and evaluate only the rows whose name starts with one of these (and clean)")
     parser.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     parser.add_argument("--depth-fit", action="store_true", help="score the predictions after the fit to the depth")
-    parser.add_argument("--symmetries", type=int, choices=(1, 4, 8), default=1,
+    parser.add_argument("--symmetries", type=int, choices=COUNTS, default=1,
                         help="average the predictions of this many turns of the world (predict(symmetries=))")
     parser.add_argument("--tables", nargs="+", choices=READ_TABLES, default=list(READ_TABLES),
                         help="the table modes to read each row on")
@@ -245,25 +246,36 @@ def main() -> None:
     nominal = camera_model(generator_from_dict(open_dataset(args.clean).manifest["generator"]).scene.camera)
     flat = np.asarray(FLAT_TABLE, dtype=np.float64)
 
+    def wanted(name: str) -> bool:  # the clean row always: the others' ratios are to it
+        return args.only is None or name == "clean" or name.startswith(tuple(args.only))
+
     rows: list[tuple[str, Path, dict[str, Any]]] = []
     clean_path, check = render_rig(args.clean, work / "clean", nominal, flat)  # as the other rows are rendered
     rows.append(("clean", clean_path, {"states": "clean", **check}))
     for offset in (o for o in OFFSETS if o != 0):
         name = f"table_{offset * 1000:+.0f}mm"
+        if not wanted(name):
+            continue
         path, info = render_rig(args.clean, work / name, nominal, np.array([0.0, 0.0, 1.0, offset]))
         rows.append((name, path, {"states": "clean", "table_offset_mm": offset * 1000, "in_view": info["in_view"]}))
-    path, info = render_rig(args.clean, work / "camera_tilt_5deg", tilted(nominal, TILT_DEG), flat)
-    rows.append(("camera_tilt_5deg", path, {"states": "clean", "camera_tilt_deg": TILT_DEG,
-                                            "in_view": info["in_view"]}))
-    rows.append(("sensor", sensor_copy(clean_path, work / "sensor"), {"states": "clean"}))
+    if wanted("camera_tilt_5deg"):
+        path, info = render_rig(args.clean, work / "camera_tilt_5deg", tilted(nominal, TILT_DEG), flat)
+        rows.append(("camera_tilt_5deg", path, {"states": "clean", "camera_tilt_deg": TILT_DEG,
+                                                "in_view": info["in_view"]}))
+    if wanted("sensor"):
+        rows.append(("sensor", sensor_copy(clean_path, work / "sensor"), {"states": "clean"}))
     if (Path(args.materials) / storage.MANIFEST_NAME).is_file():
         for band in BANDS:
             name = f"bending_{band[0]:.3g}_{band[1]:.3g}"
+            if not wanted(name):
+                continue
             path, count = band_copy(args.materials, work / name, band)
             if count:
                 rows.append((name, path, {"states": "own", "bending_band": list(band), "held_out": band == BANDS[-1]}))
     for item in args.generated:
         name, directory = item.split("=", 1)
+        if not wanted(name):
+            continue
         if not Path(directory).is_dir():
             print(json.dumps({"condition": name, "data": directory, "skipped": "not there"}), flush=True)
             continue
@@ -276,8 +288,6 @@ def main() -> None:
         rows.append((name, path, {"states": "own", "complete": complete}))
 
     clean: dict[str, dict[str, Any]] = {}
-    if args.only is not None:
-        rows = [r for r in rows if r[0] == "clean" or r[0].startswith(tuple(args.only))]
     for name, path, extra in rows:
         for table in args.tables:
             started = time.perf_counter()
