@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
 import numpy as np
 import torch
@@ -21,16 +22,14 @@ EDGES = (0.0, 0.3, 0.45, 0.6, 0.75, 1.01)
 """Coverage bin edges."""
 
 
-def per_sample(checkpoint: str, data: str) -> tuple[np.ndarray, np.ndarray]:
-    """``(trtm_l1 (N,) cm, coverage (N,))`` of every sample of ``data``."""
+def per_sample(est: Any, data: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(trtm_l1 (N,) cm, coverage (N,))`` of every sample of ``data`` for ``est`` (a `ClothStateEstimator`)."""
     from cloth_env.envs.coverage import coverage_ratio
     from clothlift.core.storage import open_dataset
     from estimator.dataset.views import views_of
     from estimator.evaluation.evaluate import predict_views
     from estimator.evaluation.metrics import per_sample_trtm_l1
-    from estimator.inference.state_estimator import ClothStateEstimator
 
-    est = ClothStateEstimator.from_checkpoint(checkpoint)
     dataset = open_dataset(data, None)
     views = views_of(dataset)
     samples = [dataset[i] for i in range(len(dataset))]
@@ -48,10 +47,13 @@ def main() -> None:
     parser.add_argument("data", nargs="+", help="datasets; the first is the reference for the reweighting")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    from estimator.inference.state_estimator import ClothStateEstimator
+
+    est = ClothStateEstimator.from_checkpoint(args.checkpoint)
     edges = np.asarray(EDGES)
     rows = {}
     for data in args.data:
-        error, coverage = per_sample(args.checkpoint, data)
+        error, coverage = per_sample(est, data)
         bins = np.digitize(coverage, edges[1:-1])
         rows[data] = (error, bins)
         print(json.dumps({"data": data, "n": len(error), "trtm_l1_cm": float(error.mean()),
