@@ -20,8 +20,11 @@ The solve: minimise ``smooth * sum_edges |(x_i - x_j) - (p_i - p_j)|^2 + sum_tar
 sum |x_i - p_i|^2`` over the vertices ``x``, with ``p`` the prediction: ``(smooth L + W + prior I) x = smooth L p
 + W t + prior p`` with ``L`` the template's graph Laplacian, one ``(V, V)`` system with three right-hand sides.
 Hidden vertices follow their visible neighbours through the edge term. It does not change which vertex goes
-where (the labelling). The solves run in torch (float64, on the caller's torch threads: numpy's BLAS would
-start threads of its own).
+where (the labelling). The matrix is symmetric positive definite and banded (a row-major grid's edges join
+vertices at most ``grid_n + 1`` apart), so each solve is a banded Cholesky (`scipy.linalg.solveh_banded`,
+O(V grid_n^2)), and the nearest-point queries of the outline and coverage targets run on k-d trees
+(`scipy.spatial.cKDTree`): the same minimiser and targets as dense solves and all-pairs distances, at a
+fraction of their time.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ import functools
 from dataclasses import dataclass
 
 import numpy as np
-import torch
+from scipy.linalg import solveh_banded
+from scipy.spatial import cKDTree
 
 from clothlift.core.camera import FLAT_TABLE, CameraModel
 from clothlift.core.grid import TemplateGraph
@@ -87,6 +91,18 @@ def _laplacian(template: TemplateGraph) -> np.ndarray:
     return _laplacian_of(template.grid_n, np.ascontiguousarray(template.edges, dtype=np.int64).tobytes())
 
 
+def lower_band(matrix: np.ndarray) -> np.ndarray:
+    """``(K + 1, V)`` lower band of a symmetric ``(V, V)`` matrix whose nonzeros lie at most ``K`` off the
+    diagonal, as `scipy.linalg.solveh_banded` reads it (``band[i, j] = matrix[j + i, j]``)."""
+    rows, cols = np.nonzero(matrix)
+    width = int(np.abs(rows - cols).max()) if len(rows) else 0
+    v = len(matrix)
+    band = np.zeros((width + 1, v))
+    for i in range(width + 1):
+        band[i, : v - i] = np.diagonal(matrix, -i)
+    return band
+
+
 def _laplacian_array(grid_n: int, edges: np.ndarray) -> np.ndarray:
     v = grid_n ** 2
     a, b = edges
@@ -100,16 +116,18 @@ def _laplacian_array(grid_n: int, edges: np.ndarray) -> np.ndarray:
     return laplacian
 
 
+_NEIGHBOURS = np.array([(da, db) for da in (-1, 0, 1) for db in (-1, 0, 1)], dtype=np.int64)
+"""``(9, 2)`` cell offsets of a cell and its 8 neighbours."""
+
+
 def _near(points: np.ndarray, mesh: np.ndarray, reach: float) -> np.ndarray:
     """``(P,)`` bool: which xy ``points (P, 2)`` lie within ``reach`` (m) of a vertex of ``mesh (V, 2)``, tested on
     a grid of ``reach`` cells (a point is near when a vertex is in its cell or the 8 around it, so within
     about 2 reach)."""
     cell = np.floor(mesh / reach).astype(np.int64)
-    occupied = {(int(a) + da, int(b) + db) for a, b in cell for da in (-1, 0, 1) for db in (-1, 0, 1)}
+    occupied = (cell[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 2)  # each vertex's cell and the 8 around it
     keys = np.floor(points / reach).astype(np.int64)
-    lookup = np.array(sorted(occupied), dtype=np.int64)
-    code = lookup[:, 0] * 1_000_003 + lookup[:, 1]
-    return np.isin(keys[:, 0] * 1_000_003 + keys[:, 1], code)
+    return np.isin(keys[:, 0] * 1_000_003 + keys[:, 1], np.unique(occupied[:, 0] * 1_000_003 + occupied[:, 1]))
 
 
 def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, template: TemplateGraph,
@@ -134,7 +152,7 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
                          f"{depth.shape}")
     radius = float(template.z0)
     laplacian = _laplacian(template)
-    system = torch.from_numpy(config.smooth * laplacian + config.prior * np.eye(len(laplacian)))
+    system = lower_band(config.smooth * laplacian + config.prior * np.eye(len(laplacian)))
     origin = np.asarray(camera.position, dtype=np.float64)
     h, w = depth.shape[1:]
     rng = np.random.default_rng(config.seed)
@@ -151,6 +169,7 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
             out[k] = predicted
             continue
         observed = observed[rng.integers(0, len(observed), config.points)]
+        observed_tree = cKDTree(observed[:, :2])
         surface = np.where(cloth, image.ravel(), 0.0).reshape(h, w)
         rhs_fixed = config.smooth * laplacian @ predicted + config.prior * predicted
         x = predicted.copy()
@@ -170,16 +189,14 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
             along = seen[top] + radius  # the vertex centre's depth on its ray
             target[top] = origin + (x[top] - origin) * (along / z[top])[:, None]
             weight[top] = config.surface_weight
-            dx, dy = x[:, None, 0] - observed[None, :, 0], x[:, None, 1] - observed[None, :, 1]
-            gaps = dx * dx + dy * dy  # (V, P) squared distances in xy
+            gap, nearest = observed_tree.query(x[:, :2])  # each vertex's nearest observed point (xy)
             # off the outline by more than the pixels' own reach: the mask's edge lies up to a pixel inside
-            bare &= gaps.min(axis=1) > config.coverage_gap ** 2
+            bare &= gap > config.coverage_gap
             if bare.any():
-                nearest = observed[gaps[bare].argmin(axis=1)]
-                target[bare] = nearest - np.array([0.0, 0.0, radius])
+                target[bare] = observed[nearest[bare]] - np.array([0.0, 0.0, radius])
                 weight[bare] = config.outline_weight
-            closest = gaps.argmin(axis=0)  # each point's nearest vertex
-            far = gaps[closest, np.arange(len(observed))] > config.coverage_gap ** 2
+            gap, closest = cKDTree(x[:, :2]).query(observed[:, :2])  # each point's nearest vertex
+            far = gap > config.coverage_gap
             if far.any():
                 pulled = np.zeros_like(x)
                 counts = np.zeros(len(x))
@@ -188,8 +205,9 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
                 free = (counts > 0) & (weight == 0)
                 target[free] = pulled[free] / counts[free, None]
                 weight[free] = config.coverage_weight
-            matrix = system + torch.diag(torch.from_numpy(weight))
-            x = torch.linalg.solve(matrix, torch.from_numpy(rhs_fixed + weight[:, None] * target)).numpy()
+            band = system.copy()
+            band[0] += weight
+            x = solveh_banded(band, rhs_fixed + weight[:, None] * target, lower=True, check_finite=False)
             x[:, 2] = np.maximum(x[:, 2], radius)  # no vertex in the table
         out[k] = x
     return out.astype(np.float32)
