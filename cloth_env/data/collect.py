@@ -146,7 +146,8 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
     Args:
         out: dataset directory (created; the same call after an interruption completes it).
         samples: number of samples (observations) to write.
-        policy: ``random``, ``centre_estimated``, ``centre_true`` or an SB3 model path (`cloth_env.envs.policies`).
+        policy: ``random``, ``scripted`` (the task's), ``centre_estimated``, ``centre_true`` or an SB3 model path
+            (`cloth_env.envs.policies.make_policy`).
         env_id: a registered environment id.
         env_kwargs: keyword arguments of ``gymnasium.make`` (JSON-able); ``obs_mode`` defaults to
             `default_obs_mode`.

@@ -191,7 +191,8 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                                               "as a dataset (the format of `clothlift generate`)")
     p.add_argument("--env", default="ClothLift-v0", help=f"registered environment id: {', '.join(task_ids())}")
     p.add_argument("--policy", required=True,
-                   help="random | centre_estimated | centre_true | PATH of a stable-baselines3 model .zip")
+                   help="random | scripted (the task's; with --obs-mode mesh_true the oracle) | centre_estimated | "
+                        "centre_true | PATH of a stable-baselines3 model .zip")
     p.add_argument("--out", required=True, help="dataset directory (created; rerun the same command to resume)")
     p.add_argument("--samples", type=int, required=True, help="number of states to write")
     p.add_argument("--seed", type=int, default=0, help="collection seed")

@@ -7,6 +7,7 @@ from cloth_env.data.generator import GeneratorConfig, apply_action_in_view
 from cloth_env.sim.camera import DepthCamera, camera_model
 from cloth_env.sim.config import SceneConfig
 from cloth_env.sim.simulator import ClothSim
+from clothlift.core.sensor import SensorModel
 from estimator.evaluation.metrics import mve_sym_cm
 from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, ClothStateEstimator
 
@@ -46,14 +47,18 @@ def test_shipped_checkpoint_fits_the_default_scene(path, fresh_samples):
 
 @pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])
 def test_shipped_checkpoint_tolerates_depth_camera_noise(path, fresh_samples):
-    """Trained with ``--depth-noise-std 0.004``: 4 mm of pixel noise on every pixel costs the MLP 1.3x on these
-    samples (6.4 to 8.3 cm) and the GAT less: the cloth window's height band starts 2 mm above the table, so
-    the noisiest table pixels enter it."""
+    """Trained with 2 mm of pixel noise (``--depth-noise-std 0.002``) and half the images through the sensor
+    model (``--sensor-prob 0.5``): on these samples either costs at most 2 % (GAT 4.41 cm clean, 4.33 with the
+    noise, 4.40 through the sensor; MLP 5.09, 5.19, 5.10). Gaussian noise of 4 mm on every pixel costs 1.45x
+    (GAT) and 1.64x (MLP): the cloth window's height band starts 2 mm above the table, so table pixels enter it."""
     est = ClothStateEstimator.from_checkpoint(path)
     depth, vertices = fresh_samples
-    noisy = depth + 0.004 * np.random.default_rng(0).standard_normal(depth.shape, dtype=np.float32)
-    clean_error, noisy_error = mve_sym_cm(est.predict(depth), vertices), mve_sym_cm(est.predict(noisy), vertices)
-    assert noisy_error < 1.5 * clean_error, (clean_error, noisy_error)
+    noisy = depth + 0.002 * np.random.default_rng(0).standard_normal(depth.shape, dtype=np.float32)
+    sensed = np.stack([SensorModel().apply(d, np.random.default_rng([1, i])) for i, d in enumerate(depth)])
+    clean_error = mve_sym_cm(est.predict(depth), vertices)
+    for seen in (noisy, sensed):
+        error = mve_sym_cm(est.predict(seen), vertices)
+        assert error < 1.15 * clean_error, (clean_error, error)
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])
