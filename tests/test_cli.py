@@ -179,6 +179,13 @@ def test_compact_and_render_of_the_wrong_directory_are_one_line(tmp_path, capsys
     assert main(["render", str(tmp_path / "empty"), "--out", str(tmp_path / "views")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("clothlift: error: ") and "state store" in err and err.count("\n") == 1
+    collected = tmp_path / "collected"  # a `clothlift collect` dataset: nothing to re-render it from
+    collected.mkdir()
+    (collected / "generation.json").write_text('{"seed": 0, "env": "ClothFold-v0", "policy": "scripted"}')
+    assert main(["compact", str(collected), str(tmp_path / "store")]) == 2
+    err = capsys.readouterr().err
+    assert "`clothlift collect`" in err and "train on this one directly" in err and err.count("\n") == 1
+    assert not (tmp_path / "store").exists()
 
 
 def test_show_with_an_index_out_of_range_is_one_line(dataset, tmp_path, capsys):

@@ -101,6 +101,11 @@ def compact_dataset(source: str | os.PathLike, out: str | os.PathLike) -> dict[s
     if not request_path.is_file():
         raise storage.DatasetError(f"{source} has no {storage.GENERATION_NAME}: not a `clothlift generate` directory")
     request = json.loads(request_path.read_text())
+    if "generator" not in request:
+        raise storage.DatasetError(f"{source} was written by `clothlift collect` ({request.get('env')}, policy "
+                                   f"{request.get('policy')}), not `clothlift generate`: a state store re-renders "
+                                   "the generator's scene, so compact only generated datasets; train on this one "
+                                   "directly (`clothlift train --data` it)")
     generator = request["generator"]
     shard_size, cloth = int(generator["shard_size"]), generator["scene"]["cloth"]
     grid_n = int(cloth["grid_n"])
