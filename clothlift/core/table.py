@@ -20,7 +20,7 @@ MIN_TABLE_PIXELS = 200
 """Fewer table pixels than this cannot place the plane: `fit_table_plane` raises."""
 
 
-SCORED_POINTS = 1024
+SCORED_POINTS = 2048
 """Pixels (drawn once, seeded) on which RANSAC counts each candidate plane's inliers."""
 
 
