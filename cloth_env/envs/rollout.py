@@ -55,6 +55,36 @@ def _job(job: tuple[int, int]) -> dict[str, Any]:
     return episode_record(_WORKER["env"], _WORKER["policy"], seed, index)
 
 
+def run_settings(env_id: str, policy: str, obs_mode: str, seed: int, env_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """What makes a run's episodes comparable, as its record's first line holds it: the task, policy, observation
+    mode, seed and ``env_kwargs``, and for ``mesh_estimated`` the ``weights_sha256`` of the estimator checkpoint
+    the observations come from (``env_kwargs["checkpoint"]`` or the shipped GAT), as ``estimator``."""
+    settings: dict[str, Any] = {"env": env_id, "policy": policy, "obs_mode": obs_mode, "seed": seed,
+                                "env_kwargs": env_kwargs}
+    if obs_mode == "mesh_estimated":
+        from estimator.inference.state_estimator import DEFAULT_CHECKPOINT
+        from estimator.network.checkpoint import read_checkpoint_config
+
+        doc = read_checkpoint_config(env_kwargs.get("checkpoint") or DEFAULT_CHECKPOINT)[1]
+        settings["estimator"] = doc.get("weights_sha256")
+    return settings
+
+
+def check_resumable(path: Path, recorded: dict[str, Any] | None, settings: dict[str, Any]) -> None:
+    """Raise `ValueError` unless the run recorded in ``path`` (its ``recorded`` settings) is the run of
+    ``settings`` (`run_settings`), saying what differs."""
+    if recorded == settings:
+        return
+    recorded = recorded or {}
+    if "estimator" in settings and recorded.get("estimator") != settings["estimator"]:
+        which = ("names no estimator (recorded before runs named theirs)" if "estimator" not in recorded
+                 else f"was run with the estimator of weights {str(recorded['estimator'])[:12]}...")
+        raise ValueError(f"{path} {which}, but this run's observations come from weights "
+                         f"{str(settings['estimator'])[:12]}...: its episodes would mix two estimators; pass another "
+                         "--out or delete it")
+    raise ValueError(f"{path} holds a run with other settings ({recorded}); pass another --out or delete it")
+
+
 def rollout(env_id: str, policy: str = "random", obs_mode: str = "mesh_true", episodes: int = 50, seed: int = 0,
             out: str | os.PathLike | None = None, workers: int = 1, env_kwargs: dict[str, Any] | None = None,
             progress: bool = False) -> dict[str, Any]:
@@ -62,8 +92,8 @@ def rollout(env_id: str, policy: str = "random", obs_mode: str = "mesh_true", ep
 
     Args:
         env_kwargs: passed to ``gymnasium.make`` (``start_states`` defaults to ``"eval"``).
-        out: a JSON-lines file of finished episodes; resumed when it exists (a record whose run settings
-            differ is refused).
+        out: a JSON-lines file of finished episodes; resumed when it exists (a record whose run settings,
+            `run_settings`, differ is refused: another estimator checkpoint among them).
         workers: parallel processes (spawned; one torch thread each).
 
     Returns:
@@ -76,14 +106,13 @@ def rollout(env_id: str, policy: str = "random", obs_mode: str = "mesh_true", ep
     from cloth_env.envs.policies import summarize
 
     env_kwargs = json.loads(json.dumps({"start_states": "eval", **(env_kwargs or {})}, default=jsonable))
-    settings = {"env": env_id, "policy": policy, "obs_mode": obs_mode, "seed": seed, "env_kwargs": env_kwargs}
+    settings = run_settings(env_id, policy, obs_mode, seed, env_kwargs)
     records: list[dict[str, Any]] = []
     path = Path(out) if out is not None else None
     if path is not None and path.is_file():
         lines = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-        if lines and lines[0].get("settings") != settings:
-            raise ValueError(f"{path} holds a run with other settings ({lines[0].get('settings')}); pass another "
-                             "--out or delete it")
+        if lines:
+            check_resumable(path, lines[0].get("settings"), settings)
         records = [r for r in lines[1:] if r.get("episode", episodes) < episodes]
     elif path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)

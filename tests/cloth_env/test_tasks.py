@@ -193,6 +193,24 @@ def test_the_shipped_evaluation_sets_load():
     assert all(coverage_ratio(v, 21, 0.5) < 0.95 for v in crumpled[:5])
 
 
+def test_a_rollout_on_estimated_meshes_does_not_resume_with_another_estimator(tmp_path):
+    from cloth_env.envs.rollout import check_resumable, run_settings
+    from estimator.inference.state_estimator import DEFAULT_CHECKPOINT
+
+    mlp = DEFAULT_CHECKPOINT.with_name("estimator_mlp.safetensors")
+    shipped = run_settings("ClothFold-v0", "scripted", "mesh_estimated", 0, {"start_states": "eval"})
+    other = run_settings("ClothFold-v0", "scripted", "mesh_estimated", 0,
+                         {"start_states": "eval", "checkpoint": str(mlp)})
+    assert shipped["estimator"] != other["estimator"] and len(shipped["estimator"]) == 64
+    check_resumable(tmp_path / "run.jsonl", shipped, dict(shipped))  # the same run resumes
+    with pytest.raises(ValueError, match="mix two estimators"):
+        check_resumable(tmp_path / "run.jsonl", {**other, "env_kwargs": shipped["env_kwargs"]}, shipped)
+    recorded_before = {k: v for k, v in shipped.items() if k != "estimator"}
+    with pytest.raises(ValueError, match="names no estimator"):
+        check_resumable(tmp_path / "run.jsonl", recorded_before, shipped)
+    assert "estimator" not in run_settings("ClothFold-v0", "scripted", "mesh_true", 0, {})
+
+
 def test_rollout_resumes_and_summarises(tmp_path, task_kwargs):
     from cloth_env.envs.rollout import rollout
 
