@@ -283,7 +283,8 @@ class ClothEnv(gym.Env):
         self.reset_task()
         obs = self.observe()
         self._last_obs, self._last_score = obs, self.score()
-        info = {"start_index": self.start_index, "score": self._last_score, **self.task_info(self._last_score)}
+        info = {"start_index": self.start_index, "score": self._last_score, **self.task_info(self._last_score),
+                **self.observation.info()}
         if self.start_states.draws_cloth:
             info.update(cloth_side=self.sim.cloth.side, bending=self.sim.cloth.bending)
         return obs, info
@@ -332,6 +333,7 @@ class ClothEnv(gym.Env):
         self._needs_reset = success or truncated
         obs = self.observe()
         self._last_obs, self._last_score = obs, score
+        info.update(self.observation.info())
         return obs, float(reward), bool(success), bool(truncated), info
 
     def _info(self, score: float, success: bool, vertex: int, clipped: bool, unstable: bool = False

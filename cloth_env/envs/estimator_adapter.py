@@ -52,7 +52,7 @@ class EstimatorAdapter:
         config, doc = read_checkpoint_config(weights)
         check_fits(config, doc, grid_n=grid_n, image_size=image_size, cloth_side=cloth_side, camera=camera,
                    source=f"estimator checkpoint {meta}", target="the environment")
-        self.weights = weights
+        self.weights, self.camera = weights, camera
         self.grid_n, self.cloth_side = grid_n, cloth_side
         self.image_size = cast("tuple[int, int]", tuple(image_size))
         self.torch_threads, self.fit = torch_threads, fit

@@ -62,6 +62,10 @@ class ObservationMode:
         """The part of the current state of ``env`` (a `cloth_env.envs.base.ClothEnv`), float32."""
         raise NotImplementedError
 
+    def info(self) -> dict[str, Any]:
+        """Entries of ``info`` about the last `observe` (none by default)."""
+        return {}
+
 
 class _Mesh(ObservationMode):
     key, mesh = "mesh", True
@@ -89,15 +93,30 @@ class MeshTrue(_Mesh):
 
 class MeshEstimated(_Mesh):
     """``(V, 3)`` world-frame vertex positions (m) the estimator predicts from the observation depth image
-    (`cloth_env.envs.base.ClothEnv.observed_depth`), clipped to the position bounds."""
+    (`cloth_env.envs.base.ClothEnv.observed_depth`), clipped to the position bounds.
+
+    Its confidence goes to ``info["estimate_silhouette_pct"]``: TRTM's silhouette error of the estimate against
+    the cloth the depth image shows (`estimator.evaluation.metrics.silhouette_errors`, per cent; no ground
+    truth needed), so a policy or a robot can tell a bad estimate (a folded cloth's wrong estimate reads 76 to
+    82 %, a flat cloth's 2 to 4 %, `docs/results.md`)."""
 
     name, estimator = "mesh_estimated", True
+    _silhouette_pct = float("nan")
 
     def observe(self, env: Any) -> np.ndarray:
+        from clothlift.core.camera import FLAT_TABLE
+        from estimator.evaluation.metrics import silhouette_errors
+
         depth = env.observed_depth()
         with env.timer("estimate"):
             mesh = env.estimator.predict(depth, env.sim.cloth.side)
+            camera = env.estimator.camera
+            self._silhouette_pct = float("nan") if camera is None else float(
+                silhouette_errors(mesh[None], depth[None], [camera], np.asarray([FLAT_TABLE]))[0])
         return np.clip(mesh, POSITION_LOW, POSITION_HIGH)
+
+    def info(self) -> dict[str, Any]:
+        return {"estimate_silhouette_pct": self._silhouette_pct}
 
 
 class Depth(ObservationMode):

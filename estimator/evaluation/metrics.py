@@ -245,36 +245,69 @@ def silhouette_errors(pred: ArrayLike, depth: np.ndarray, cameras: list[CameraMo
     return out
 
 
-def rasterize(triangles: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def rasterize(triangles: np.ndarray, shape: tuple[int, int], max_candidates: int = 4_000_000) -> np.ndarray:
     """``(H, W)`` bool: the pixels whose centres lie in any of ``triangles`` ``(F, 3, 2)`` (pixel coordinates,
-    column then row, centres at +0.5; NaN corners: behind the camera, left out)."""
+    column then row, centres at +0.5; NaN corners: behind the camera, left out).
+
+    Each triangle tests the pixel centres of a ``K x K`` window at its bounding box's corner, ``K`` the largest
+    box side of them all (``F K^2`` tests: a mesh's triangles are a few pixels wide); a mesh with triangles so
+    long that this passes ``max_candidates`` tests every pixel of the mesh's bounding box instead, in chunks.
+    Both test the same centres the same way (edges inclusive)."""
     h, w = shape
-    tri = torch.from_numpy(np.asarray(triangles, dtype=np.float64))
-    tri = tri[torch.isfinite(tri).all(dim=-1).all(dim=-1)]
+    tri = np.asarray(triangles, dtype=np.float64)
+    tri = tri[np.isfinite(tri).all(axis=(1, 2))]
     image = np.zeros((h, w), dtype=bool)
     if len(tri) == 0:
         return image
-    lo, hi = tri.reshape(-1, 2).min(dim=0).values, tri.reshape(-1, 2).max(dim=0).values  # the mesh's bounding box
+    lo = np.floor(tri.min(axis=1) - 0.5).astype(np.int64)  # (F, 2) the first pixel whose centre may be inside
+    hi = np.floor(tri.max(axis=1) - 0.5).astype(np.int64)
+    k = int((hi - lo).max()) + 1
+    if len(tri) * k * k > max_candidates:
+        return _rasterize_box(tri, shape)
+    offsets = np.arange(k)
+    cols = lo[:, None, None, 0] + offsets[None, None, :]  # (F, 1, K)
+    rows = lo[:, None, None, 1] + offsets[None, :, None]  # (F, K, 1)
+    x, y = cols + 0.5, rows + 0.5
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+
+    def side(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        d = q - p
+        return d[:, None, None, 0] * (y - p[:, None, None, 1]) - d[:, None, None, 1] * (x - p[:, None, None, 0])
+
+    s1, s2, s3 = side(a, b), side(b, c), side(c, a)
+    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    inside &= (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
+    f, r, q = np.nonzero(inside)
+    image[rows[f, r, 0], cols[f, 0, q]] = True
+    return image
+
+
+def _rasterize_box(tri: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """`rasterize` by testing every pixel of the triangles' joint bounding box (``tri`` finite, ``(F, 3, 2)``)."""
+    h, w = shape
+    image = np.zeros((h, w), dtype=bool)
+    lo, hi = tri.reshape(-1, 2).min(axis=0), tri.reshape(-1, 2).max(axis=0)  # the mesh's bounding box
     u0, v0 = max(0, int(lo[0]) - 1), max(0, int(lo[1]) - 1)
     u1, v1 = min(w, int(hi[0]) + 2), min(h, int(hi[1]) + 2)
     if u0 >= u1 or v0 >= v1:
         return image
-    v, u = torch.meshgrid(torch.arange(v0, v1, dtype=torch.float64) + 0.5,
-                          torch.arange(u0, u1, dtype=torch.float64) + 0.5, indexing="ij")
-    pixels = torch.stack([u.reshape(-1), v.reshape(-1)], -1)  # (P, 2)
-    covered = torch.zeros(len(pixels), dtype=torch.bool)
-    for chunk in torch.split(tri, 256):
+    v, u = np.meshgrid(np.arange(v0, v1, dtype=np.float64) + 0.5, np.arange(u0, u1, dtype=np.float64) + 0.5,
+                       indexing="ij")
+    pixels = np.stack([u.reshape(-1), v.reshape(-1)], -1)  # (P, 2)
+    covered = np.zeros(len(pixels), dtype=bool)
+    for start in range(0, len(tri), 256):
+        chunk = tri[start:start + 256]
         a, b, c = chunk[:, 0], chunk[:, 1], chunk[:, 2]  # (F, 2)
 
-        def side(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        def side(x: np.ndarray, y: np.ndarray) -> np.ndarray:
             d = y - x
             return d[:, None, 0] * (pixels[None, :, 1] - x[:, None, 1]) - d[:, None, 1] * (pixels[None, :, 0]
                                                                                          - x[:, None, 0])
 
         s1, s2, s3 = side(a, b), side(b, c), side(c, a)
         inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
-        covered |= inside.any(dim=0)
-    image[v0:v1, u0:u1] = covered.reshape(v1 - v0, u1 - u0).numpy()
+        covered |= inside.any(axis=0)
+    image[v0:v1, u0:u1] = covered.reshape(v1 - v0, u1 - u0)
     return image
 
 

@@ -104,3 +104,16 @@ def test_missing_default_checkpoint_says_what_to_do(small_kwargs, tmp_path, monk
     monkeypatch.setattr(estimator.inference.state_estimator, "DEFAULT_CHECKPOINT", tmp_path / "not_shipped.safetensors")
     with pytest.raises(FileNotFoundError, match="pass checkpoint="):
         ClothLiftEnv(**{**small_kwargs("mesh_estimated"), "checkpoint": None})
+
+
+def test_estimated_meshes_report_their_silhouette_error():
+    """``info["estimate_silhouette_pct"]``: the estimate's outline against the observed cloth, in reset and step
+    (2 to 4 % on flat evaluation starts with the shipped GAT, 76 to 82 % on a folded cloth it gets wrong)."""
+    env = gym.make("ClothFold-v0", start_states="eval")  # mesh_estimated by default, the shipped GAT
+    _, info = env.reset(seed=0, options={"start_index": 0})
+    assert 0.0 <= info["estimate_silhouette_pct"] < 10.0
+    env.close()
+    env = gym.make("ClothFold-v0", start_states="eval", obs_mode="mesh_true")
+    _, info = env.reset(seed=0, options={"start_index": 0})
+    assert "estimate_silhouette_pct" not in info
+    env.close()

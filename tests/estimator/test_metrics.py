@@ -157,3 +157,18 @@ def test_shape_mismatch_is_refused():
         l1(np.zeros((2, 9, 3)), np.zeros((2, 16, 3)))
     with pytest.raises(ValueError, match="square"):
         mve_sym_cm(np.zeros((1, 8, 3)), np.zeros((1, 8, 3)))
+
+
+def test_rasterize_by_triangle_windows_covers_what_testing_every_pixel_covers():
+    from clothlift.core.grid import grid_faces
+    from estimator.evaluation.metrics import _rasterize_box, rasterize
+
+    rng = np.random.default_rng(3)
+    faces = grid_faces(9)
+    for scale, noise in ((6.0, 0.0), (6.0, 2.0), (20.0, 8.0)):  # tidy, ragged and long triangles
+        xy = np.stack(np.meshgrid(np.arange(9.0), np.arange(9.0)), -1).reshape(-1, 2) * scale + 20.0
+        tri = (xy + rng.normal(0.0, noise, xy.shape))[faces]
+        tri[0, 1] = np.nan  # a corner behind the camera: the triangle is left out
+        windows = rasterize(tri, (128, 128))
+        assert windows.any() and np.array_equal(windows, _rasterize_box(tri[1:], (128, 128)))
+        assert np.array_equal(rasterize(tri, (128, 128), max_candidates=0), windows)  # the other path
