@@ -88,7 +88,24 @@ def _laplacian_of(grid_n: int, edges: bytes) -> np.ndarray:
 
 def _laplacian(template: TemplateGraph) -> np.ndarray:
     """``(V, V)`` graph Laplacian of the template's undirected edges (computed once a template)."""
-    return _laplacian_of(template.grid_n, np.ascontiguousarray(template.edges, dtype=np.int64).tobytes())
+    return _laplacian_of(template.grid_n, _edge_key(template))
+
+
+def _edge_key(template: TemplateGraph) -> bytes:
+    return np.ascontiguousarray(template.edges, dtype=np.int64).tobytes()
+
+
+@functools.cache
+def _system_band_of(grid_n: int, edges: bytes, smooth: float, prior: float) -> np.ndarray:
+    laplacian = _laplacian_of(grid_n, edges)
+    band = lower_band(smooth * laplacian + prior * np.eye(len(laplacian)))
+    band.flags.writeable = False  # shared between calls: a solve adds its weights to a copy
+    return band
+
+
+def _system_band(template: TemplateGraph, config: DepthFitConfig) -> np.ndarray:
+    """Lower band of ``smooth L + prior I`` (`lower_band`), computed once a template and pair of weights."""
+    return _system_band_of(template.grid_n, _edge_key(template), float(config.smooth), float(config.prior))
 
 
 def lower_band(matrix: np.ndarray) -> np.ndarray:
@@ -152,7 +169,7 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
                          f"{depth.shape}")
     radius = float(template.z0)
     laplacian = _laplacian(template)
-    system = lower_band(config.smooth * laplacian + config.prior * np.eye(len(laplacian)))
+    system = _system_band(template, config)
     origin = np.asarray(camera.position, dtype=np.float64)
     h, w = depth.shape[1:]
     rng = np.random.default_rng(config.seed)
