@@ -267,15 +267,7 @@ def rasterize(triangles: np.ndarray, shape: tuple[int, int], max_candidates: int
     offsets = np.arange(k)
     cols = lo[:, None, None, 0] + offsets[None, None, :]  # (F, 1, K)
     rows = lo[:, None, None, 1] + offsets[None, :, None]  # (F, K, 1)
-    x, y = cols + 0.5, rows + 0.5
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-
-    def side(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        d = q - p
-        return d[:, None, None, 0] * (y - p[:, None, None, 1]) - d[:, None, None, 1] * (x - p[:, None, None, 0])
-
-    s1, s2, s3 = side(a, b), side(b, c), side(c, a)
-    inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
+    inside = _inside(tri[:, None, None], cols + 0.5, rows + 0.5)  # (F, K, K)
     inside &= (cols >= 0) & (cols < w) & (rows >= 0) & (rows < h)
     f, r, q = np.nonzero(inside)
     image[rows[f, r, 0], cols[f, 0, q]] = True
@@ -296,19 +288,21 @@ def _rasterize_box(tri: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     pixels = np.stack([u.reshape(-1), v.reshape(-1)], -1)  # (P, 2)
     covered = np.zeros(len(pixels), dtype=bool)
     for start in range(0, len(tri), 256):
-        chunk = tri[start:start + 256]
-        a, b, c = chunk[:, 0], chunk[:, 1], chunk[:, 2]  # (F, 2)
-
-        def side(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-            d = y - x
-            return d[:, None, 0] * (pixels[None, :, 1] - x[:, None, 1]) - d[:, None, 1] * (pixels[None, :, 0]
-                                                                                         - x[:, None, 0])
-
-        s1, s2, s3 = side(a, b), side(b, c), side(c, a)
-        inside = ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
-        covered |= inside.any(axis=0)
+        covered |= _inside(tri[start:start + 256, None], pixels[None, :, 0], pixels[None, :, 1]).any(axis=0)
     image[v0:v1, u0:u1] = covered.reshape(v1 - v0, u1 - u0)
     return image
+
+
+def _inside(tri: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Whether the points ``(x, y)`` lie in the triangles ``tri`` ``(..., 3, 2)``, edges inclusive (the signs of
+    the three edge functions agree); ``tri[..., 0, 0]`` broadcasts against ``x`` and ``y``."""
+    a, b, c = tri[..., 0, :], tri[..., 1, :], tri[..., 2, :]
+
+    def side(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        return (q[..., 0] - p[..., 0]) * (y - p[..., 1]) - (q[..., 1] - p[..., 1]) * (x - p[..., 0])
+
+    s1, s2, s3 = side(a, b), side(b, c), side(c, a)
+    return ((s1 >= 0) & (s2 >= 0) & (s3 >= 0)) | ((s1 <= 0) & (s2 <= 0) & (s3 <= 0))
 
 
 def summary(pred: ArrayLike, true: ArrayLike, surface: bool = True, cloth_side: float | np.ndarray | None = None
