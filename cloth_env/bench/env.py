@@ -10,6 +10,9 @@ estimate run in both). Start states come from a 4-state cache pool, generated be
 Without the shipped estimator checkpoint, an untrained checkpoint of the default architecture stands in
 (the same compute).
 
+Then each task's default action mode on true meshes in ``AsyncVectorEnv`` and SB3's ``SubprocVecEnv`` of 1 and 2
+worker processes (`bench_vector`; ``*_vector_*_scaling``: steps per second at 2 workers over 1).
+
 ``clothlift bench env --random-steps 1000`` runs the 1,000-random-step check of every mode instead
 (`random_steps_check`): it counts observations that are non-finite or outside the observation space (must be 0).
 """
@@ -95,6 +98,45 @@ def bench_task(spec: TaskSpec, quick: bool = False, checkpoint: str | None = Non
     return result
 
 
+def bench_vector(spec: TaskSpec, steps: int, workers: tuple[int, ...] = (1, 2), seed: int = 0,
+                 **env_kwargs: Any) -> dict[str, Any]:
+    """Steps per second (all environments' steps, autoresets included) of ``spec`` in gymnasium's
+    ``AsyncVectorEnv`` and SB3's ``SubprocVecEnv`` with each worker count (one process an environment, spawned, one
+    torch thread), its default action mode on true meshes, random actions; keys
+    ``{bench_key_prefix}vector_{async|subproc}_{n}_steps_per_s`` and ``..._scaling`` (the last count over the first)."""
+    import functools
+
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    kwargs = {"obs_mode": "mesh_true", "start_pool_size": 4, "torch_threads": 1, **env_kwargs}
+    make = functools.partial(gym.make, f"cloth_env:{spec.id}", **kwargs)  # the module registers the task in a worker
+    result: dict[str, Any] = {}
+    for kind in ("async", "subproc"):
+        rates = []
+        for n in workers:
+            envs: Any = (gym.vector.AsyncVectorEnv([make] * n, context="spawn") if kind == "async"
+                         else SubprocVecEnv([make] * n, start_method="spawn"))
+            try:
+                space = envs.single_action_space if kind == "async" else envs.action_space
+                space.seed(seed)
+                if kind == "async":
+                    envs.reset(seed=[seed + i for i in range(n)])
+                else:
+                    envs.seed(seed)
+                    envs.reset()
+                envs.step(np.stack([space.sample() for _ in range(n)]))  # warm-up: start-state cache, GL
+                start = time.perf_counter()
+                for _ in range(steps):
+                    envs.step(np.stack([space.sample() for _ in range(n)]))
+                rates.append(n * steps / (time.perf_counter() - start))
+            finally:
+                envs.close()
+            result[f"{spec.bench_key_prefix}vector_{kind}_{n}_steps_per_s"] = round(rates[-1], 4)
+        result[f"{spec.bench_key_prefix}vector_{kind}_scaling"] = round(rates[-1] / rates[0], 3)
+    return result
+
+
 def bench_env(quick: bool = False) -> dict[str, Any]:
     """Every registered task (`cloth_env.tasks.TASKS`) as one JSON-able dictionary (key
     ``pick_lift_mesh_estimated_steps_per_s`` and friends)."""
@@ -109,6 +151,9 @@ def bench_env(quick: bool = False) -> dict[str, Any]:
         result["estimator_checkpoint"] = note
         for spec in TASKS.values():
             result.update(bench_task(spec, quick, checkpoint))
+        for spec in TASKS.values():
+            steps = BENCH_STEPS.get(spec.default_action_mode, (2, 6))[0 if quick else 1]
+            result.update(bench_vector(spec, steps))
     return result
 
 

@@ -24,9 +24,11 @@ from typing import Any, cast
 import numpy as np
 from tqdm import tqdm
 
+from cloth_env.data.generator import check_physics
 from cloth_env.data.ray_pool import require_ray, run_shard_jobs
 from cloth_env.data.shard_pool import ShardJob
 from cloth_env.sim.material import material_record
+from cloth_env.sim.simulator import physics_identity
 from clothlift.core import storage
 
 EPISODES_PER_SHARD = 1000
@@ -168,7 +170,9 @@ def collect_dataset(out: str | Path, samples: int, policy: str = "random", env_i
         require_ray()  # before anything is written or shown
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    request = {"seed": seed, "env": env_id, "env_kwargs": env_kwargs, "policy": str(policy), "shard_size": shard_size}
+    request = {"seed": seed, "env": env_id, "env_kwargs": env_kwargs, "policy": str(policy), "shard_size": shard_size,
+               "physics": physics_identity()}
+    check_physics(out)
     storage.check_or_write_request(out, request)
     counts, pending = storage.pending_shards(out, samples, shard_size)
     todo = [ShardJob(seed, k, count) for k, count in pending]

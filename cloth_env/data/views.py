@@ -164,12 +164,15 @@ def _on_table(camera: CameraModel, half: float) -> bool:
 
 
 def _request(index: dict[str, Any], config: ViewConfig, camera: CameraConfig) -> dict[str, Any]:
-    """What a rendered dataset depends on besides the store's shards (which only grow): the store's source,
-    the views and the camera."""
+    """What a rendered dataset depends on besides the store's shards (which only grow): the store's source and
+    physics (`physics_identity`, None for a store from before it was recorded), the views and the camera."""
     added = {"depth_model": None, "camera_heights": None, "camera_tilt_deg": 0.0, "table_offset": 0.0,
              "table_tilt_deg": 0.0}
     views = {k: v for k, v in asdict(config).items() if not (k in added and v == added[k])}  # as before them
-    return {"seed": index["seed"], "generator": index["generator"], "views": views, "camera": asdict(camera)}
+    request = {"seed": index["seed"], "generator": index["generator"], "views": views, "camera": asdict(camera)}
+    if index.get("physics") is not None:  # a store from before physics was recorded keeps its views' request
+        request["physics"] = index["physics"]
+    return request
 
 
 def _redraws_before(out: Path) -> int:

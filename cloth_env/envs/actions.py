@@ -1,10 +1,11 @@
 """Action modes of the cloth tasks: how a ``Box(-1, 1)`` action moves the grippers.
 
 A task (`cloth_env.envs.base.ClothEnv`, a `Task`) owns one `ActionMode`; the mode checks an action, runs its physics
-and reports the gripper. Modes are reusable across tasks:
+(`ActionMode.apply`, then `ActionMode.finish` once the task has scored the state) and reports the gripper. Modes are
+reusable across tasks:
 
-- `PickLift`: pick a point, lift it to a height cap and hold it until the swing settles; unless the task then
-  counts the step a success, lower and release (``ClothLift-v0``).
+- `PickLift`: pick a point, lift it to a height cap and hold it until the swing settles; unless the task counts
+  the held cloth a success, lower and release it in `finish` (``ClothLift-v0``).
 - `PickPlace`: pick a point, lift it clear of the cloth, carry it to a place point, lower and release, let the
   cloth settle (``ClothFlatten-v0``, ``ClothFold-v0``; SoftGym's pick-and-place primitive).
 - `Picker`: a SoftGym-style picker, moved a little each step with an action repeat, closed and opened by the
@@ -31,13 +32,9 @@ ACTION_MODES = ("pick_lift", "pick_place", "dual_pick_place", "picker")
 
 
 class Task(Protocol):
-    """What an action mode needs of its task (`cloth_env.envs.base.ClothEnv` is one)."""
+    """What an action mode needs of its task (`cloth_env.envs.base.ClothEnv` is one): its simulator."""
 
     sim: ClothSim
-
-    def score(self) -> float: ...
-
-    def is_success(self, score: float) -> bool: ...
 
 
 def move_smooth(sim: ClothSim, gripper: int, target: np.ndarray, max_speed: float) -> float:
@@ -49,27 +46,18 @@ def move_smooth(sim: ClothSim, gripper: int, target: np.ndarray, max_speed: floa
     return sim.move({gripper: target}, max_speed, smooth=True)
 
 
-@dataclass
-class Outcome:
-    """What one action did: the grasped vertex (-1: none) and, for modes that score the task while the cloth
-    is held (`PickLift`), that score (None: the task scores the state after the step)."""
-
-    vertex: int = -1
-    score: float | None = None
-
-
 class ActionMode:
     """Base of the action modes: a ``Box(-1, 1, (dim,))`` space, its check, and the gripper's report.
 
-    Subclasses set ``name``, ``dim`` and ``entries`` (what each entry means, for error messages) and define
-    `apply`; ``grasps`` counts the grasps of the episode (``info["attempt"]``).
+    Subclasses set the class attribute ``name``, pass ``dim`` and ``entries`` (what each entry means, for error
+    messages) to ``__init__`` and define `apply` (and `finish` where the physics goes on after the task scored the
+    state); ``grasps`` counts the grasps of the episode (``info["attempt"]``).
     """
 
     name = ""
-    dim = 0
-    entries = ""
 
-    def __init__(self) -> None:
+    def __init__(self, dim: int, entries: str) -> None:
+        self.dim, self.entries = int(dim), entries
         self.space = spaces.Box(-1.0, 1.0, shape=(self.dim,), dtype=np.float32)
         self.grasps = 0
 
@@ -94,9 +82,14 @@ class ActionMode:
         clipped = np.clip(a, -1.0, 1.0)
         return clipped, bool((clipped != a).any())
 
-    def apply(self, task: Task, action: np.ndarray) -> Outcome:
-        """Run the action's physics on ``task.sim``."""
+    def apply(self, task: Task, action: np.ndarray) -> int:
+        """Run the action's physics on ``task.sim`` up to the state the task scores; return the grasped vertex
+        (-1: none)."""
         raise NotImplementedError
+
+    def finish(self, task: Task, success: bool) -> None:
+        """Run the physics that follows the task's score of the state `apply` left (``success``: whether it
+        completed the task); the observation shows the state after it. Nothing by default."""
 
     def gripper_state(self, task: Task) -> np.ndarray:
         """``(4,)``: gripper x, y, z (m) and holding (1.0 / 0.0)."""
@@ -149,10 +142,10 @@ class PickLift(ActionMode):
     ``(0, 0, height_cap)``. Settings: `PickLiftConfig`.
     """
 
-    name, dim, entries = "pick_lift", 2, "pick x, y"
+    name = "pick_lift"
 
     def __init__(self, config: PickLiftConfig | None = None):
-        super().__init__()
+        super().__init__(2, "pick x, y")
         self.config = c = config or PickLiftConfig()
         self.workspace, self.height_cap, self.lift_speed = c.pick_workspace, c.height_cap, c.lift_speed
         self.hold_min_time, self.hold_max_time, self.hold_speed_tol = c.hold_min_time, c.hold_max_time, c.hold_speed_tol
@@ -178,19 +171,22 @@ class PickLift(ActionMode):
                 break
             previous, before = lifted, now
 
-    def apply(self, task: Task, action: np.ndarray) -> Outcome:
+    def apply(self, task: Task, action: np.ndarray) -> int:
+        vertex = task.sim.vertex_at(action * self.workspace)
+        self.lift_vertex(task.sim, vertex)
+        return vertex
+
+    def finish(self, task: Task, success: bool) -> None:
+        """Unless the held cloth was a success: lower to ``release_height``, release, settle."""
         sim = task.sim
-        vertex = sim.vertex_at(action * self.workspace)
-        self.lift_vertex(sim, vertex)
-        score = task.score()
-        if not task.is_success(score):
-            position = sim.gripper_positions()[0]
-            if self.release_height < position[2]:
-                move_smooth(sim, 0, np.array([position[0], position[1], self.release_height]), self.lift_speed)
-            sim.release(0)
-            if self.settle_max_time > 0:
-                sim.settle(self.settle_max_time, self.settle_speed_tol)
-        return Outcome(vertex, score)
+        if success or not sim.holding:
+            return
+        position = sim.gripper_positions()[0]
+        if self.release_height < position[2]:
+            move_smooth(sim, 0, np.array([position[0], position[1], self.release_height]), self.lift_speed)
+        sim.release(0)
+        if self.settle_max_time > 0:
+            sim.settle(self.settle_max_time, self.settle_speed_tol)
 
     def gripper_state(self, task: Task) -> np.ndarray:
         holding = len(task.sim.grasped[0]) > 0
@@ -247,17 +243,16 @@ class PickPlace(ActionMode):
     name = "pick_place"
 
     def __init__(self, config: PickPlaceConfig | None = None):
-        self.config = c = config or PickPlaceConfig()
-        self.dim, self.grippers = 4 * c.grippers, c.grippers
-        self.entries = ("pick x, y, place x, y" if c.grippers == 1
-                        else "pick0 x, y, pick1 x, y, place0 x, y, place1 x, y")
-        super().__init__()
+        c = config or PickPlaceConfig()
+        super().__init__(4 * c.grippers, "pick x, y, place x, y" if c.grippers == 1
+                         else "pick0 x, y, pick1 x, y, place0 x, y, place1 x, y")
+        self.config, self.grippers = c, c.grippers
         self.workspace, self.clearance, self.place_height = c.pick_workspace, c.clearance, c.place_height
         self.arc = c.arc
         self.speed, self.settle_max_time, self.settle_speed_tol = c.move_speed, c.settle_max_time, c.settle_speed_tol
         self.home = np.array([0.0, 0.0, c.home_height])
 
-    def apply(self, task: Task, action: np.ndarray) -> Outcome:
+    def apply(self, task: Task, action: np.ndarray) -> int:
         sim, k = task.sim, self.grippers
         points = action.reshape(2 * k, 2) * self.workspace
         picks, places = points[:k], points[k:]
@@ -291,7 +286,7 @@ class PickPlace(ActionMode):
         sim.release()
         if self.settle_max_time > 0:
             sim.settle(self.settle_max_time, self.settle_speed_tol)
-        return Outcome(grasped[0])
+        return grasped[0]
 
     @staticmethod
     def _keep_line(places: np.ndarray, a: np.ndarray, b: np.ndarray, rest: float) -> np.ndarray:
@@ -343,10 +338,10 @@ class Picker(ActionMode):
     starts each episode at ``(0, 0, height)``. Settings: `PickerConfig`.
     """
 
-    name, dim, entries = "picker", 4, "dx, dy, dz, grasp"
+    name = "picker"
 
     def __init__(self, config: PickerConfig | None = None):
-        super().__init__()
+        super().__init__(4, "dx, dy, dz, grasp")
         self.config = c = config or PickerConfig()
         self.step, self.substeps, self.workspace = c.step, int(c.substeps), c.pick_workspace
         self.height, self.grasp_reach = c.height, c.grasp_reach
@@ -357,7 +352,7 @@ class Picker(ActionMode):
         super().reset(task)
         self.position = self.home.copy()
 
-    def apply(self, task: Task, action: np.ndarray) -> Outcome:
+    def apply(self, task: Task, action: np.ndarray) -> int:
         sim, vertex = task.sim, -1
         holding = len(sim.grasped[0]) > 0
         if action[3] <= 0 and holding:
@@ -380,7 +375,7 @@ class Picker(ActionMode):
         else:
             sim.step(self.substeps)
         self.position = target
-        return Outcome(vertex)
+        return vertex
 
     def gripper_state(self, task: Task) -> np.ndarray:
         return np.array([*self.position, float(len(task.sim.grasped[0]) > 0)], dtype=np.float32)

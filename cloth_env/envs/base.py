@@ -192,6 +192,8 @@ class ClothEnv(gym.Env):
         """Wall seconds spent in ``physics``, ``render`` (observation depth), ``estimate`` and ``start_state``."""
         self._actions, self._needs_reset = 0, True
         self._last_obs: np.ndarray | None = None
+        self._last_task_info: dict[str, Any] = {}
+        """`task_info` of the last state scored; an unstable step reports it (its own state is broken)."""
 
     @classmethod
     def task_spec(cls) -> TaskSpec | None:
@@ -214,11 +216,13 @@ class ClothEnv(gym.Env):
 
     # ------------------------------------------------------------------ task hooks
     def score(self) -> float:
-        """The task's score of the current state (``info["score"]``)."""
+        """The task's score of the current state (``info["score"]``): a function of the state alone that writes
+        nothing (dm_control's ``get_reward(physics)``), so the hooks below may be called in any order and read
+        the state again themselves."""
         raise NotImplementedError
 
     def is_success(self, score: float) -> bool:
-        """Whether ``score`` completes the task (the episode then terminates)."""
+        """Whether the current state, of score ``score``, completes the task (the episode then terminates)."""
         raise NotImplementedError
 
     def rewards(self, score: float, success: bool) -> dict[str, float]:
@@ -283,7 +287,8 @@ class ClothEnv(gym.Env):
         self.reset_task()
         obs = self.observe()
         self._last_obs, self._last_score = obs, self.score()
-        info = {"start_index": self.start_index, "score": self._last_score, **self.task_info(self._last_score),
+        self._last_task_info = self.task_info(self._last_score)
+        info = {"start_index": self.start_index, "score": self._last_score, **self._last_task_info,
                 **self.observation.info()}
         if self.start_states.draws_cloth:
             info.update(cloth_side=self.sim.cloth.side, bending=self.sim.cloth.bending)
@@ -320,15 +325,17 @@ class ClothEnv(gym.Env):
         self._actions += 1
         try:
             with self.timer("physics"):
-                outcome = self.action.apply(self, action)
+                vertex = self.action.apply(self, action)
+            score = self.score()
+            success = self.is_success(score)
+            info, reward = self._info(score, success, vertex, clipped)
+            with self.timer("physics"):
+                self.action.finish(self, success)
         except SimulationUnstableError:
             self._needs_reset = True
             info, reward = self._info(self.unstable_score(), False, -1, clipped, unstable=True)
             assert self._last_obs is not None  # reset() set it: step() refuses to run before reset()
             return self._last_obs.copy(), reward, False, True, info
-        score = outcome.score if outcome.score is not None else self.score()
-        success = self.is_success(score)
-        info, reward = self._info(score, success, outcome.vertex, clipped)
         truncated = not success and self.max_actions is not None and self._actions >= self.max_actions
         self._needs_reset = success or truncated
         obs = self.observe()
@@ -340,7 +347,9 @@ class ClothEnv(gym.Env):
               ) -> tuple[dict[str, Any], float]:
         """The step's ``info`` and its reward, the sum of the task's reward terms."""
         rewards = self.rewards(score, success)
-        info = {**self.task_info(score), "score": float(score), "is_success": bool(success), **rewards,
+        if not unstable:
+            self._last_task_info = self.task_info(score)
+        info = {**self._last_task_info, "score": float(score), "is_success": bool(success), **rewards,
                 "sim_unstable": unstable, "attempt": self.action.grasps, "grasped_vertex": int(vertex),
                 "action_clipped": clipped}
         return info, float(sum(rewards.values()))

@@ -180,21 +180,22 @@ class ClothFoldEnv(ClothEnv, EzPickle):
 
     def score(self) -> float:
         """``1 - fold distance / fold distance at reset``, clipped to [0, 1]."""
-        distance, gap = self._distance()
-        self._gap, self._fold_distance = gap, distance
         return float(np.clip(self._progress(), 0.0, 1.0))
 
     def _progress(self) -> float:
-        """``1 - fold distance / fold distance at reset`` of the last scored state, unclipped."""
-        return 1.0 - self._fold_distance / self._start_distance
+        """``1 - fold distance / fold distance at reset`` of the current state, unclipped."""
+        return 1.0 - self._distance()[0] / self._start_distance
 
     def is_success(self, score: float) -> bool:
-        return self._gap < self.success_gap
+        return self._distance()[1] < self.success_gap
 
     def rewards(self, score: float, success: bool) -> dict[str, float]:
         progress = self._progress()
+        if not np.isfinite(progress):  # an unstable simulation's state: no progress
+            progress = self._last_progress
         reward, self._last_progress = progress - self._last_progress, progress
         return {"reward_fold": float(reward)}
 
     def task_info(self, score: float) -> dict[str, Any]:
-        return {"fold_distance": self._fold_distance, "fold_gap": self._gap, "fold_line": self.fold_line}
+        distance, gap = self._distance()
+        return {"fold_distance": distance, "fold_gap": gap, "fold_line": self.fold_line}

@@ -42,7 +42,7 @@ from cloth_env.data.generator import RENAMED, GeneratorConfig, apply_action_in_v
 from cloth_env.data.shard_pool import worker_initargs
 from cloth_env.sim.camera import camera_model
 from cloth_env.sim.config import ClothConfig, SceneConfig
-from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
+from cloth_env.sim.simulator import ClothSim, SimulationUnstableError, physics_identity
 from clothlift.core.files import cache_root
 from clothlift.core.store import save_states
 
@@ -191,7 +191,7 @@ class StartStateSource:
         gen = {k: v for k, v in asdict(self.generator).items() if k not in ("scene", "shard_size", "split_fractions")}
         gen = {OLD_NAMES.get(k, k): v for k, v in _without_added(gen, GeneratorConfig()).items()}
         key_doc = {"version": CACHE_VERSION, "cloth": cloth, "camera": asdict(self.generator.scene.camera),
-                   "generator": gen, "pool_seed": self.pool_seed}
+                   "generator": gen, "pool_seed": self.pool_seed, "physics": physics_identity()}
         key = hashlib.blake2b(json.dumps(key_doc, sort_keys=True).encode(), digest_size=8).hexdigest()
         return cache_root() / "start_states" / key
 

@@ -10,6 +10,17 @@ from numpy.typing import ArrayLike
 from cloth_env.sim.config import ClothConfig, SceneConfig
 from cloth_env.sim.scene import GRASP_SLOTS, NUM_GRIPPERS, PARK_Z, build_model, grasp_equality_name, mujoco
 
+PHYSICS_REVISION = 2
+"""Revision of how `ClothSim` steps a config (substeps, refinement, the settle rule): with MuJoCo's version the
+physics identity of stored states (`physics_identity`). Revision 2 added the refined held steps (`step`)."""
+
+
+def physics_identity() -> dict[str, str | int]:
+    """What besides a config decides the states a simulation gives: ``{"mujoco": version, "revision":
+    PHYSICS_REVISION}``. Every stored request and cache key of simulated states holds it, so states of another
+    MuJoCo or another stepping are never continued or reused as if they were this one's."""
+    return {"mujoco": mujoco.__version__, "revision": PHYSICS_REVISION}
+
 
 class SimulationUnstableError(RuntimeError):
     """The physics produced NaN, infinite or exploding state; the episode must be reset."""
@@ -55,6 +66,9 @@ class ClothSim:
         self.grasped: list[np.ndarray] = [np.zeros(0, dtype=np.int64) for _ in range(NUM_GRIPPERS)]
         self.steps_taken = 0
         """Physics steps simulated since construction (never reset; for benchmarks)."""
+        self.refined_steps = 0
+        """Held steps run again at the held substeps under a ``stretch_limit`` (`step`; never reset)."""
+        self._step_start = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
         self.reset()
 
     # ------------------------------------------------------------------ state accessors
@@ -194,7 +208,8 @@ class ClothSim:
         # used while nothing is held, where it stops a resting pile from creeping.
         self.model.opt.noslip_iterations = 0 if self.holding else self.cloth.noslip_iterations
 
-    def move(self, targets: Mapping[int, ArrayLike], speed: float = 0.5, smooth: bool = False) -> float:
+    def move(self, targets: Mapping[int, ArrayLike], speed: float = 0.5, smooth: bool = False,
+             stretch_limit: float | None = None) -> float:
         """Move grippers in straight lines to world targets (m), simultaneously; return the time taken (s).
 
         Args:
@@ -203,6 +218,7 @@ class ClothSim:
             smooth: False: constant ``speed``, starting and stopping at once (the generator's motion);
                 True: a minimum-jerk profile (start and stop at rest, peak ``speed``, mean
                 ``speed / 1.875``), which swings the hanging cloth less.
+            stretch_limit: held steps at the free cloth's substeps, refined where an edge ends longer (`step`).
         """
         if speed <= 0:
             raise ValueError(f"speed must be positive, got {speed}")
@@ -216,7 +232,7 @@ class ClothSim:
             progress = 10 * s**3 - 15 * s**4 + 6 * s**5 if smooth else s
             for g in targets:
                 self.data.mocap_pos[self._grip_mocap[g]] = starts[g] + (ends[g] - starts[g]) * progress
-            self.step()
+            self.step(stretch_limit=stretch_limit)
         return steps * self.cloth.timestep
 
     def follow(self, paths: dict[int, Callable[[float], np.ndarray]], duration: float) -> float:
@@ -276,26 +292,47 @@ class ClothSim:
     def max_vertex_speed(self) -> float:
         return float(np.abs(self.data.qvel[self._dofs]).reshape(-1, 3).max(axis=0).max())
 
-    def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps of ``timestep`` (each in ``held_substeps`` substeps while a gripper
-        holds the cloth, see `ClothConfig.held_substeps`; always ``bending_substeps`` for a cloth with bending:
-        `ClothConfig.substeps`), each with the timestep and the edge and grasp time constants divided by their
-        count; raise `SimulationUnstableError` if the state blows up."""
-        k = self.cloth.substeps(self.holding)
+    def step(self, n: int = 1, stretch_limit: float | None = None) -> None:
+        """Advance ``n`` physics steps of ``timestep``; raise `SimulationUnstableError` if the state blows up.
+
+        A step runs in `ClothConfig.substeps` substeps (``held_substeps`` while a gripper holds the cloth, more for
+        a fine cloth or one with bending), each with the timestep and the edge and grasp time constants divided
+        by their count. With ``stretch_limit`` (a multiple of the rest length), a held step first runs at the
+        free cloth's substeps and runs again from its start at the held ones only where it left an edge longer
+        than ``stretch_limit`` times its rest length: the finer step where the coarse one over-stretches
+        (``refined_steps`` counts them), as an adaptive integrator halves its step where the error is large.
+        """
+        fine = self.cloth.substeps(self.holding)
+        coarse = self.cloth.substeps(False) if self.holding and stretch_limit is not None else fine
         try:
-            if k > 1:
-                m = self.model
-                m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / k, self._eq_timeconst / k
-                try:
-                    mujoco.mj_step(m, self.data, n * k)
-                finally:
-                    m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep, self._eq_timeconst
+            if coarse >= fine:
+                self._advance(n, fine)
             else:
-                mujoco.mj_step(self.model, self.data, n)
+                assert stretch_limit is not None
+                spec = mujoco.mjtState.mjSTATE_INTEGRATION
+                for _ in range(n):
+                    mujoco.mj_getState(self.model, self.data, self._step_start, spec)
+                    self._advance(1, coarse)
+                    if self.edge_stretch().max() > stretch_limit:
+                        mujoco.mj_setState(self.model, self.data, self._step_start, spec)
+                        self._advance(1, fine)
+                        self.refined_steps += 1
         except mujoco.FatalError as err:  # e.g. more contacts than the arena holds
             raise SimulationUnstableError(f"MuJoCo stopped at t={self.time:.3f} s: {err}") from err
         self.steps_taken += n
         self.check_stable()
+
+    def _advance(self, n: int, substeps: int) -> None:
+        """``n`` steps of ``timestep`` in ``substeps`` substeps each (see `step`)."""
+        if substeps == 1:
+            mujoco.mj_step(self.model, self.data, n)
+            return
+        m = self.model
+        m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / substeps, self._eq_timeconst / substeps
+        try:
+            mujoco.mj_step(m, self.data, n * substeps)
+        finally:
+            m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep, self._eq_timeconst
 
     def check_stable(self) -> None:
         """Raise `SimulationUnstableError` for NaN/inf state or a vertex faster than ``max_speed``."""

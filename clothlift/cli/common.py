@@ -114,10 +114,18 @@ def json_object(text: str) -> str:
     return text
 
 
+def worker_count(args: argparse.Namespace) -> int:
+    """``--workers``, or without it every core for a local Ray instance (``--ray``) and 1 otherwise."""
+    if args.workers is not None:
+        return int(args.workers)
+    return (os.cpu_count() or 1) if getattr(args, "ray", None) == "local" else 1
+
+
 def add_ray_option(parser: argparse.ArgumentParser) -> None:
     """Add ``--ray [ADDRESS]`` to a ``generate`` or ``collect`` argument parser (``args.ray``: the address,
     ``"local"`` without one, None without the option)."""
     parser.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
-                        help="one Ray task per shard: without ADDRESS on a local Ray instance of --workers CPUs, "
+                        help="one Ray task per shard: without ADDRESS on a local Ray instance of --workers CPUs "
+                             "(every core of the machine without --workers), "
                              "with it on that cluster, e.g. auto or ray://HOST:10001 (needs pip install "
                              "'clothlift[ray]') [default: local worker processes]")

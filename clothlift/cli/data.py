@@ -11,7 +11,7 @@ import json
 from cloth_env.envs.observations import OBS_MODES
 from cloth_env.sim.config import SCENE_PRESETS
 from cloth_env.tasks import task_ids
-from clothlift.cli.common import add_ray_option, json_object
+from clothlift.cli.common import add_ray_option, json_object, worker_count
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -31,7 +31,7 @@ def _generate(args: argparse.Namespace) -> int:
     config = GeneratorConfig(scene=scene, two_gripper_share=args.two_gripper_share, shard_size=args.shard_size,
                              materials=materials, cloth_sides=sides)
     shards = parse_shard_range(args.shards) if args.shards else None
-    manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=args.workers,
+    manifest = generate_dataset(args.out, args.samples, config, seed=args.seed, workers=worker_count(args),
                                 show_progress=not args.no_progress, shards=shards, ray_address=args.ray)
     if shards is not None:
         print(f"{args.out}: shards {shards[0]} to {shards[1] - 1} of a {manifest['samples']}-sample dataset; join "
@@ -109,8 +109,8 @@ def _collect(args: argparse.Namespace) -> int:
     if args.obs_mode:
         env_kwargs["obs_mode"] = args.obs_mode
     manifest = collect_dataset(args.out, args.samples, args.policy, args.env, env_kwargs, seed=args.seed,
-                               shard_size=args.shard_size, workers=args.workers, show_progress=not args.no_progress,
-                               ray_address=args.ray)
+                               shard_size=args.shard_size, workers=worker_count(args),
+                               show_progress=not args.no_progress, ray_address=args.ray)
     splits = {k: len(v) for k, v in manifest["splits"].items()}
     print(f"{args.out}: {manifest['num_samples']} samples in {len(manifest['shards'])} shards, splits {splits}")
     return 0
@@ -121,7 +121,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("generate", help="simulate random pick-lift-drag-release sequences into a dataset")
     p.add_argument("--out", required=True, help="dataset directory (created; rerun the same command to resume)")
     p.add_argument("--samples", type=int, required=True, help="number of settled cloth states to write")
-    p.add_argument("--workers", type=int, default=1, help="parallel simulator processes (data does not depend on it)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="parallel simulator processes (data does not depend on it) "
+                        "[default: 1; with --ray, every core]")
     p.add_argument("--seed", type=int, default=0, help="generation seed")
     p.add_argument("--scene", "--preset", choices=SCENE_PRESETS, default="default",
                    help="scene preset, default: 21x21 cloth, 128x128 depth; thesis: 51x51 cloth, 1080x1080 depth "
@@ -201,7 +203,9 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--env-kwargs", default=None, type=json_object,
                    help='JSON keyword arguments of gymnasium.make, e.g. \'{"height_cap": 0.4}\' [default: none]')
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
-    p.add_argument("--workers", type=int, default=1, help="parallel environment processes (data does not depend on it)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="parallel environment processes (data does not depend on it) "
+                        "[default: 1; with --ray, every core]")
     add_ray_option(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_collect)

@@ -116,8 +116,12 @@ def compact_dataset(source: str | os.PathLike, out: str | os.PathLike) -> dict[s
         if index["seed"] != request["seed"] or index["generator"] != generator:
             raise ValueError(f"{out} holds states of another seed or generator config than {source}; "
                              "compact into another directory")
+        if index.get("physics") != request.get("physics"):
+            raise ValueError(f"{out} holds states simulated with other physics ({index.get('physics')}) than "
+                             f"{source} ({request.get('physics')}); compact into another directory")
     else:
         index = {"format_version": FORMAT_VERSION, "seed": request["seed"], "generator": generator,
+                 "physics": request.get("physics"),
                  "grid_n": grid_n, "cloth_side": cloth["side"], "cloth_radius": cloth["radius"],
                  "quantum_m": QUANTUM, "shard_size": shard_size, "source": "clothlift generate",
                  "num_states": 0, "shards": []}

@@ -10,7 +10,8 @@ there (grasped vertex, flags, attempt).
     python examples/research/golden_rollouts.py record --env ClothLift-v0 --seeds 20 --out golden.json
     python examples/research/golden_rollouts.py check golden.json
 
-A refactor of the environments keeps a record made before it reproducing bit for bit on the machine that made it.
+A refactor of the environments keeps a record made before it reproducing bit for bit on the machine that made it;
+a record of other physics (MuJoCo's version, `cloth_env.sim.simulator.physics_identity`) is refused.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import numpy as np
 import cloth_env  # noqa: F401  (registers the environments)
 from cloth_env.envs.observations import OBS_MODES
 from cloth_env.envs.policies import RandomPolicy
+from cloth_env.sim.simulator import physics_identity
 from cloth_env.tasks import TASKS, task_spec
 from clothlift.core.machine import machine_info
 
@@ -71,11 +73,16 @@ def record(env_id: str, seeds: int, steps: int) -> dict[str, Any]:
                 rows = episode(env_id, seed, steps, obs_mode=obs_mode, action_mode=action_mode)
                 episodes.append({"obs_mode": obs_mode, "action_mode": action_mode, "seed": seed, "steps": rows})
                 print(obs_mode, action_mode, seed, len(rows) - 1, "steps", file=sys.stderr, flush=True)
-    return {"env": env_id, "max_steps": steps, "machine": machine_info("cpu"), "episodes": episodes}
+    return {"env": env_id, "max_steps": steps, "machine": machine_info("cpu"), "physics": physics_identity(),
+            "episodes": episodes}
 
 
 def check(doc: dict[str, Any], limit: int | None = None) -> list[str]:
-    """Replay a record's episodes (the first ``limit``); the differences found (empty: reproduced)."""
+    """Replay a record's episodes (the first ``limit``); the differences found (empty: reproduced). A record of other
+    physics (`physics_identity`) is one difference: its episodes are another simulator's."""
+    if doc.get("physics") != physics_identity():
+        return [f"recorded with physics {doc.get('physics')}, this installation simulates {physics_identity()}: "
+                "record it again"]
     same_cpu = machine_info("cpu")["cpu"] == doc["machine"]["cpu"]
     problems = []
     for ep in doc["episodes"][:limit]:

@@ -13,7 +13,7 @@ import pytest
 from cloth_env.data.generator import GeneratorConfig, generate_dataset, generate_shard, random_action
 from cloth_env.data.stats import dataset_stats, layer_separation
 from cloth_env.sim.camera import DepthCamera
-from cloth_env.sim.simulator import ClothSim
+from cloth_env.sim.simulator import ClothSim, physics_identity
 from clothlift.core.grid import TemplateGraph
 from clothlift.core.storage import DatasetError, open_dataset
 
@@ -97,6 +97,13 @@ def test_killed_generation_resumes_without_lost_or_duplicated_samples(reference,
     shorter = generate_dataset(out, SAMPLES - 1, SMALL, seed=3, show_progress=False)  # a prefix: no new work
     assert shorter["num_samples"] == SAMPLES - 1
     _assert_same(_arrays(reference)[:SAMPLES - 1], _arrays(out))
+    request = json.loads((out / "generation.json").read_text())
+    assert request["physics"] == physics_identity()
+    (out / "generation.json").write_text(json.dumps({**request, "physics": {"mujoco": "4.0.1", "revision": 1}}))
+    with pytest.raises(ValueError, match="simulated with MuJoCo 4.0.1, physics revision 1; this installation"):
+        generate_dataset(out, SAMPLES + 2, SMALL, seed=3, show_progress=False)  # other physics: not grown
+    assert sorted(p.name for p in out.glob("shard_*.npz")) == ["shard_00000.npz", "shard_00001.npz",
+                                                              "shard_00002.npz"]
 
 
 def _spawned_children(pid):

@@ -37,11 +37,16 @@ def test_a_dataset_started_under_the_old_field_name_resumes(tmp_path):
         storage.check_or_write_request(tmp_path, {**new, "seed": 4}, upgrade=upgrade_request)
 
 
-def test_the_start_state_cache_key_did_not_change_with_the_rename():
+def test_the_start_state_cache_key_did_not_change_with_the_rename_and_changes_with_the_physics(monkeypatch):
+    from cloth_env.envs import start_states
     from cloth_env.envs.start_states import StartStates, StartStateSource
 
     assert StartStates is StartStateSource
-    assert StartStateSource("cache", GeneratorConfig(), 200, 0).directory.name == "d9c40a1d84482189"
+    monkeypatch.setattr(start_states, "physics_identity", lambda: {"mujoco": "4.2.0", "revision": 2})
+    assert StartStateSource("cache", GeneratorConfig(), 200, 0).directory.name == "8c8dd7ec9624ffb5"
+    monkeypatch.setattr(start_states, "physics_identity", lambda: {"mujoco": "4.0.1", "revision": 2})
+    other = StartStateSource("cache", GeneratorConfig(), 200, 0).directory.name
+    assert other != "8c8dd7ec9624ffb5"  # never another physics' states
 
 
 def test_an_old_lift_table_with_mean_final_lifted_merges(load_example):

@@ -92,7 +92,8 @@ def _dropped_cloth() -> ClothSim:
 
 def test_settle_turns_noslip_on_only_once_the_cloth_slows_down():
     sim = _dropped_cloth()
-    windows = []  # (noslip iterations, largest vertex displacement) of each 0.1 s window
+    window = 0.1  # ClothSim.settle's default
+    windows = []  # (noslip iterations, largest vertex displacement) of each settle window
     step = sim.step
 
     def recording_step(n=1):
@@ -104,14 +105,14 @@ def test_settle_turns_noslip_on_only_once_the_cloth_slows_down():
     sim.step = recording_step
     elapsed = sim.settle(max_time=2.0, noslip_speed=0.3)
     iterations = [it for it, _ in windows]
-    assert len(windows) == round(elapsed / 0.1) and elapsed < 2.0
-    assert iterations[-1] == sim.cloth.noslip_iterations and windows[-1][1] < 0.002  # at rest, with noslip
+    assert len(windows) == round(elapsed / window) and elapsed < 2.0
+    assert iterations[-1] == sim.cloth.noslip_iterations and windows[-1][1] < 0.02 * window  # at rest, with noslip
     # off while the cloth falls faster than 0.3 m/s, then on for good
     first_on = iterations.index(sim.cloth.noslip_iterations)
     assert first_on >= 1 and set(iterations[:first_on]) == {0}
     assert set(iterations[first_on:]) == {sim.cloth.noslip_iterations}
-    assert all(moved > 0.03 for _, moved in windows[:first_on - 1])
-    assert windows[first_on - 1][1] <= 0.03
+    assert all(moved > 0.3 * window for _, moved in windows[:first_on - 1])
+    assert windows[first_on - 1][1] <= 0.3 * window
     assert sim.model.opt.noslip_iterations == sim.cloth.noslip_iterations  # restored for the resting cloth
     assert sim.edge_stretch().max() < 1.10
 
@@ -178,3 +179,25 @@ def test_restore_returns_to_a_snapshot_exactly():
     np.testing.assert_array_equal(sim.vertices(), before)
     apply_action(sim, action, config)
     np.testing.assert_array_equal(sim.vertices(), first)
+
+
+def test_a_stretch_limit_refines_exactly_the_held_steps_that_over_stretch():
+    plain, refined, coarse = ClothSim(), ClothSim(), ClothSim()
+    for sim in (plain, refined, coarse):
+        vertex = sim.grasp(0, (0.25, 0.25))
+        target = sim.vertices()[vertex] + np.array([0.0, 0.0, 0.15])
+    steps = int(plain.move({0: target}, 0.5) / plain.cloth.timestep)
+    refined.move({0: target}, 0.5, stretch_limit=0.5)  # every step leaves edges over half their rest length
+    coarse.move({0: target}, 0.5, stretch_limit=100.0)  # none leaves an edge 100x its rest length
+    assert refined.refined_steps == steps and coarse.refined_steps == plain.refined_steps == 0
+    assert np.array_equal(refined.vertices(), plain.vertices())  # a refined step is the held step, bit for bit
+    assert not np.array_equal(coarse.vertices(), plain.vertices())  # one substep a step instead of two
+    assert coarse.edge_stretch().max() < 1.10
+
+
+def test_the_physics_identity_names_mujoco_and_the_stepping():
+    import mujoco
+
+    from cloth_env.sim.simulator import PHYSICS_REVISION, physics_identity
+
+    assert physics_identity() == {"mujoco": mujoco.__version__, "revision": PHYSICS_REVISION}

@@ -11,7 +11,7 @@ import pytest
 from cloth_env.data.generator import GeneratorConfig, generate_dataset, generate_shard, generator_from_dict
 from cloth_env.data.views import ViewConfig, render_views, view_of
 from cloth_env.sim.camera import DepthCamera
-from cloth_env.sim.simulator import ClothSim
+from cloth_env.sim.simulator import ClothSim, physics_identity
 from clothlift.core.grid import TemplateGraph
 from clothlift.core.store import QUANTUM, compact_dataset, open_states, read_states_index
 from estimator.dataset import DatasetError, open_dataset
@@ -88,6 +88,9 @@ def test_the_committed_store_re_simulates_from_its_seed_within_1_mm(store):
     if not (store / "states.json").exists():
         pytest.skip(f"no committed state store {store.name}")
     index = read_states_index(store)
+    if index.get("physics") != physics_identity():
+        pytest.skip(f"{store.name} was simulated with physics {index.get('physics')}, this installation simulates "
+                    f"{physics_identity()}: regenerate the store with its command in datasets/README.md")
     states = open_states(store)
     config = generator_from_dict(index["generator"])
     sim = ClothSim(config.scene)
