@@ -95,10 +95,18 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _stats(args: argparse.Namespace) -> int:
-    from cloth_env.data.stats import dataset_stats
-    from clothlift.core.storage import open_dataset
+    from pathlib import Path
 
-    print(json.dumps(dataset_stats(open_dataset(args.data, args.split)), indent=1))
+    from cloth_env.data.stats import dataset_stats, store_stats
+    from clothlift.core.storage import open_dataset
+    from clothlift.core.store import STATES_NAME
+
+    if (Path(args.data) / STATES_NAME).is_file():  # a state store: its states, every split
+        if args.split:
+            raise ValueError(f"{args.data} is a state store: --split applies to datasets only")
+        print(json.dumps(store_stats(args.data), indent=1))
+    else:
+        print(json.dumps(dataset_stats(open_dataset(args.data, args.split)), indent=1))
     return 0
 
 
@@ -178,14 +186,14 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_render)
 
     p = sub.add_parser("show", help="plot one sample: depth image beside its 3D mesh")
-    p.add_argument("data", help="dataset directory")
+    p.add_argument("data", help="dataset directory or state store (datasets/crumpled)")
     p.add_argument("--index", type=int, default=0, help="sample index inside the split")
     p.add_argument("--split", choices=("train", "val", "test"), default=None, help="split [default: all samples]")
     p.add_argument("--out", required=True, help="output PNG file")
     p.set_defaults(func=_show)
 
     p = sub.add_parser("stats", help="wrinkle and layer-interpenetration figures of a dataset (JSON)")
-    p.add_argument("data", help="dataset directory")
+    p.add_argument("data", help="dataset directory or state store (datasets/crumpled)")
     p.add_argument("--split", choices=("train", "val", "test"), default=None, help="split [default: all samples]")
     p.set_defaults(func=_stats)
 

@@ -47,6 +47,20 @@ def test_a_dataset_compacts_to_quantised_states_and_the_store_only_grows(generat
         open_states(tmp_path / "store")
 
 
+def test_stats_of_a_store_match_its_dataset_and_name_drawn_cloths(generated, tmp_path):
+    from cloth_env.data.stats import cloth_distribution, dataset_stats, store_stats
+
+    compact_dataset(generated / "data", tmp_path / "store")
+    assert read_states_index(tmp_path / "store")["physics"] == physics_identity()
+    of_store, of_data = store_stats(tmp_path / "store"), dataset_stats(open_dataset(generated / "data"))
+    assert of_store["samples"] == 2 and "cloths" not in of_store  # one cloth: no distribution
+    for key in ("share_wrinkled", "overlap_pairs", "share_in_view", "samples_below_radius"):
+        assert of_store[key] == of_data[key], key
+    drawn = cloth_distribution(np.array([[0.3, 1e-6, 0.01, 0.6, 0.6, 0.0015, 0.003],
+                                         [0.5, 1e-3, 0.06, 0.9, 0.9, 0.0015, 0.004]]))["cloths"]
+    assert drawn["side_m"] == [0.3, 0.32, 0.4, 0.48, 0.5] and drawn["bending"][-1] == 1e-3
+
+
 def _split(data, i):
     return next(name for name, rows in data.manifest["splits"].items() if i in rows)
 
