@@ -71,19 +71,12 @@ class GeneratorConfig:
     stretch an edge beyond it; `docs/results.md` measures how often)."""
     speed: float = 0.5
     """Gripper speed while lifting and dragging."""
-    held_stretch_limit: float | None = 1.05
-    """Held steps run at the free cloth's substeps and again at the held ones only where an edge ends longer than
-    this times its rest length (`ClothSim.step`); None: every held step at the held substeps. Records written
-    without this field held every step at the held substeps (`generator_from_dict` reads them so)."""
     settle_max_time: float = 2.0
     """Cap on settling after a release (simulated s)."""
     settle_speed_tol: float = 0.02
-    """Settled when no vertex moved faster than this on average over ``settle_window``."""
-    settle_window: float = 0.05
-    """The window (s) of the settle's rest test (`ClothSim.settle`). Records written without this field settled in
-    windows of 0.1 s (`generator_from_dict` reads them so)."""
+    """Settled when no vertex moved faster than this on average over 0.1 s."""
     settle_noslip_speed: float = 0.3
-    """Noslip stays off after a release until no vertex moves faster than this (m/s, over a settle window); see
+    """Noslip stays off after a release until no vertex moves faster than this (m/s, over 0.1 s); see
     `ClothSim.settle`."""
     shard_size: int = 50
     """Samples per shard file."""
@@ -101,8 +94,6 @@ class GeneratorConfig:
             raise ValueError("two_gripper_share must be in [0, 1]")
         if not 0 < self.lift_min <= self.lift_max or self.drag_max < 0:
             raise ValueError("need 0 < lift_min <= lift_max and drag_max >= 0")
-        if not self.settle_window > 0 or (self.held_stretch_limit is not None and self.held_stretch_limit <= 1.0):
-            raise ValueError("need settle_window > 0 s and held_stretch_limit > 1 (a multiple of the rest length)")
         if self.settle_noslip_speed < self.settle_speed_tol:
             raise ValueError("settle_noslip_speed must be at least settle_speed_tol")
         if self.max_settled_stretch < 1.0:
@@ -169,9 +160,6 @@ def generator_from_dict(d: dict[str, Any]) -> GeneratorConfig:
     """A `GeneratorConfig` from its ``dataclasses.asdict`` / JSON form (the ``scene`` key optional; old field
     names load, `RENAMED`)."""
     fields = tuples_from_lists({k: v for k, v in upgrade_config_dict(d).items() if k not in ("scene", "materials")})
-    if "scene" in d:  # a whole record (asdict form) from before the field: every held step at the held substeps
-        fields.setdefault("held_stretch_limit", None)
-        fields.setdefault("settle_window", 0.1)
     if "scene" in d:
         cloth = d["scene"].get("cloth", {})
         if "held_plate_substeps" not in cloth and (d.get("materials") is not None or cloth.get("bending", 0) > 0):
@@ -207,9 +195,7 @@ def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> 
     grippers = [h for h in range(2) if np.isfinite(action[h, 0])]
     grasp_points = {h: sim.vertices()[sim.grasp(h, action[h, :2])] for h in grippers}
     rise = max(action[h, 2] for h in grippers) - max(grasp_points[h][2] for h in grippers)
-    limit = config.held_stretch_limit
-    sim.move({h: (*grasp_points[h][:2], grasp_points[h][2] + rise) for h in grippers}, config.speed,
-             stretch_limit=limit)
+    sim.move({h: (*grasp_points[h][:2], grasp_points[h][2] + rise) for h in grippers}, config.speed)
     # Shorten the shared drag so that every gripper's target stays inside the workspace.
     drag, ws = action[grippers[0], 3:5].astype(np.float64), config.workspace * size_scale(sim.cloth.side)
     for h in grippers:
@@ -218,10 +204,9 @@ def apply_action(sim: ClothSim, action: np.ndarray, config: GeneratorConfig) -> 
             end = start[axis] + drag[axis]
             if abs(end) > ws:
                 drag[axis] = np.clip(end, -ws, ws) - start[axis] if abs(start[axis]) <= ws else 0.0
-    sim.move({h: (*(grasp_points[h][:2] + drag), grasp_points[h][2] + rise) for h in grippers}, config.speed,
-             stretch_limit=limit)
+    sim.move({h: (*(grasp_points[h][:2] + drag), grasp_points[h][2] + rise) for h in grippers}, config.speed)
     sim.release()
-    return sim.settle(config.settle_max_time, config.settle_speed_tol, config.settle_window, config.settle_noslip_speed)
+    return sim.settle(config.settle_max_time, config.settle_speed_tol, noslip_speed=config.settle_noslip_speed)
 
 
 def apply_action_in_view(sim: ClothSim, config: GeneratorConfig, rng: np.random.Generator,

@@ -20,8 +20,11 @@ from clothlift.core.storage import MATERIAL_KEYS
 class Samples(Protocol):
     """What `dataset_stats` reads: a `clothlift.core.storage.ClothDataset`, or a state store (`store_stats`)."""
 
-    grid_n: int
-    camera: CameraModel | None
+    @property
+    def grid_n(self) -> int: ...
+
+    @property
+    def camera(self) -> CameraModel | None: ...
 
     def __len__(self) -> int: ...
 

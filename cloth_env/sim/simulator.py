@@ -12,7 +12,8 @@ from cloth_env.sim.scene import GRASP_SLOTS, NUM_GRIPPERS, PARK_Z, build_model, 
 
 PHYSICS_REVISION = 2
 """Revision of how `ClothSim` steps a config (substeps, refinement, the settle rule): with MuJoCo's version the
-physics identity of stored states (`physics_identity`). Revision 2 added the refined held steps (`step`)."""
+physics identity of stored states (`physics_identity`). Revision 1: every record before it was kept; revision 2
+is the first recorded (MuJoCo 4.2.0's)."""
 
 
 def physics_identity() -> dict[str, str | int]:
@@ -66,9 +67,6 @@ class ClothSim:
         self.grasped: list[np.ndarray] = [np.zeros(0, dtype=np.int64) for _ in range(NUM_GRIPPERS)]
         self.steps_taken = 0
         """Physics steps simulated since construction (never reset; for benchmarks)."""
-        self.refined_steps = 0
-        """Held steps run again at the held substeps under a ``stretch_limit`` (`step`; never reset)."""
-        self._step_start = np.empty(mujoco.mj_stateSize(m, mujoco.mjtState.mjSTATE_INTEGRATION))
         self.reset()
 
     # ------------------------------------------------------------------ state accessors
@@ -208,8 +206,7 @@ class ClothSim:
         # used while nothing is held, where it stops a resting pile from creeping.
         self.model.opt.noslip_iterations = 0 if self.holding else self.cloth.noslip_iterations
 
-    def move(self, targets: Mapping[int, ArrayLike], speed: float = 0.5, smooth: bool = False,
-             stretch_limit: float | None = None) -> float:
+    def move(self, targets: Mapping[int, ArrayLike], speed: float = 0.5, smooth: bool = False) -> float:
         """Move grippers in straight lines to world targets (m), simultaneously; return the time taken (s).
 
         Args:
@@ -218,7 +215,6 @@ class ClothSim:
             smooth: False: constant ``speed``, starting and stopping at once (the generator's motion);
                 True: a minimum-jerk profile (start and stop at rest, peak ``speed``, mean
                 ``speed / 1.875``), which swings the hanging cloth less.
-            stretch_limit: held steps at the free cloth's substeps, refined where an edge ends longer (`step`).
         """
         if speed <= 0:
             raise ValueError(f"speed must be positive, got {speed}")
@@ -232,7 +228,7 @@ class ClothSim:
             progress = 10 * s**3 - 15 * s**4 + 6 * s**5 if smooth else s
             for g in targets:
                 self.data.mocap_pos[self._grip_mocap[g]] = starts[g] + (ends[g] - starts[g]) * progress
-            self.step(stretch_limit=stretch_limit)
+            self.step()
         return steps * self.cloth.timestep
 
     def follow(self, paths: dict[int, Callable[[float], np.ndarray]], duration: float) -> float:
@@ -292,31 +288,15 @@ class ClothSim:
     def max_vertex_speed(self) -> float:
         return float(np.abs(self.data.qvel[self._dofs]).reshape(-1, 3).max(axis=0).max())
 
-    def step(self, n: int = 1, stretch_limit: float | None = None) -> None:
+    def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps of ``timestep``; raise `SimulationUnstableError` if the state blows up.
 
         A step runs in `ClothConfig.substeps` substeps (``held_substeps`` while a gripper holds the cloth, more for
         a fine cloth or one with bending), each with the timestep and the edge and grasp time constants divided
-        by their count. With ``stretch_limit`` (a multiple of the rest length), a held step first runs at the
-        free cloth's substeps and runs again from its start at the held ones only where it left an edge longer
-        than ``stretch_limit`` times its rest length: the finer step where the coarse one over-stretches
-        (``refined_steps`` counts them), as an adaptive integrator halves its step where the error is large.
+        by their count.
         """
-        fine = self.cloth.substeps(self.holding)
-        coarse = self.cloth.substeps(False) if self.holding and stretch_limit is not None else fine
         try:
-            if coarse >= fine:
-                self._advance(n, fine)
-            else:
-                assert stretch_limit is not None
-                spec = mujoco.mjtState.mjSTATE_INTEGRATION
-                for _ in range(n):
-                    mujoco.mj_getState(self.model, self.data, self._step_start, spec)
-                    self._advance(1, coarse)
-                    if self.edge_stretch().max() > stretch_limit:
-                        mujoco.mj_setState(self.model, self.data, self._step_start, spec)
-                        self._advance(1, fine)
-                        self.refined_steps += 1
+            self._advance(n, self.cloth.substeps(self.holding))
         except mujoco.FatalError as err:  # e.g. more contacts than the arena holds
             raise SimulationUnstableError(f"MuJoCo stopped at t={self.time:.3f} s: {err}") from err
         self.steps_taken += n

@@ -28,9 +28,9 @@ def watch_held_steps(sim: Any, limit: float, phase: Callable[[], str]) -> dict[s
     tally: dict[str, Any] = {"held_steps": 0, "worst": 1.0, "over": Counter(), "held_by_phase": Counter()}
     step = sim.step
 
-    def probed_step(n: int = 1, **kwargs: Any) -> None:
+    def probed_step(n: int = 1) -> None:
         for _ in range(n):
-            step(1, **kwargs)
+            step(1)
             hands = sum(len(g) > 0 for g in sim.grasped)
             if hands:
                 worst, name = float(sim.edge_stretch().max()), phase()

@@ -36,17 +36,15 @@ def instrument() -> dict[str, Any]:
     phases, stack = totals["phases"], totals["stack"]
     step = ClothSim.step
 
-    def timed_step(self: Any, n: int = 1, **kwargs: Any) -> None:
+    def timed_step(self: Any, n: int = 1) -> None:
         phase = stack[-1] if stack else "other"
         key = f"{phase}_{'held' if self.holding else 'free'}"
-        refined = getattr(self, "refined_steps", 0)
         start = time.perf_counter()
-        step(self, n, **kwargs)
+        step(self, n)
         row = phases[key]
         row["wall_s"] += time.perf_counter() - start
         row["sim_s"] += n * self.cloth.timestep
-        if kwargs.get("stretch_limit") is not None and self.holding:
-            row["refined_steps"] += self.refined_steps - refined
+        row["mj_steps"] += n * self.cloth.substeps(self.holding)
 
     def labelled(method: Any, label: Any) -> Any:
         def wrapper(self: Any, *args: Any, **kwargs: Any) -> Any:

@@ -181,20 +181,6 @@ def test_restore_returns_to_a_snapshot_exactly():
     np.testing.assert_array_equal(sim.vertices(), first)
 
 
-def test_a_stretch_limit_refines_exactly_the_held_steps_that_over_stretch():
-    plain, refined, coarse = ClothSim(), ClothSim(), ClothSim()
-    for sim in (plain, refined, coarse):
-        vertex = sim.grasp(0, (0.25, 0.25))
-        target = sim.vertices()[vertex] + np.array([0.0, 0.0, 0.15])
-    steps = int(plain.move({0: target}, 0.5) / plain.cloth.timestep)
-    refined.move({0: target}, 0.5, stretch_limit=0.5)  # every step leaves edges over half their rest length
-    coarse.move({0: target}, 0.5, stretch_limit=100.0)  # none leaves an edge 100x its rest length
-    assert refined.refined_steps == steps and coarse.refined_steps == plain.refined_steps == 0
-    assert np.array_equal(refined.vertices(), plain.vertices())  # a refined step is the held step, bit for bit
-    assert not np.array_equal(coarse.vertices(), plain.vertices())  # one substep a step instead of two
-    assert coarse.edge_stretch().max() < 1.10
-
-
 def test_the_physics_identity_names_mujoco_and_the_stepping():
     import mujoco
 
