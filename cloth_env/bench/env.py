@@ -10,7 +10,7 @@ estimate run in both). Start states come from a 4-state cache pool, generated be
 Without the shipped estimator checkpoint, an untrained checkpoint of the default architecture stands in
 (the same compute).
 
-Then each task's default action mode on true meshes in ``AsyncVectorEnv`` and SB3's ``SubprocVecEnv`` of 1 and 2
+Then each task in ``picker`` mode on true meshes in ``AsyncVectorEnv`` and SB3's ``SubprocVecEnv`` of 1 and 2
 worker processes (`bench_vector`; ``*_vector_*_scaling``: steps per second at 2 workers over 1).
 
 ``clothlift bench env --random-steps 1000`` runs the 1,000-random-step check of every mode instead
@@ -100,16 +100,17 @@ def bench_task(spec: TaskSpec, quick: bool = False, checkpoint: str | None = Non
 
 def bench_vector(spec: TaskSpec, steps: int, workers: tuple[int, ...] = (1, 2), seed: int = 0,
                  **env_kwargs: Any) -> dict[str, Any]:
-    """Steps per second (all environments' steps, autoresets included) of ``spec`` in gymnasium's
-    ``AsyncVectorEnv`` and SB3's ``SubprocVecEnv`` with each worker count (one process an environment, spawned, one
-    torch thread), its default action mode on true meshes, random actions; keys
+    """Steps per second (all environments' steps together) of ``spec`` in gymnasium's ``AsyncVectorEnv`` and SB3's
+    ``SubprocVecEnv`` at each worker count (one spawned process an environment, one torch thread), in ``picker``
+    mode on true meshes with random actions: a picker step is the same 10 physics steps whatever the action, so
+    the workers' steps cost alike and the figure is the vector's own scaling. Keys
     ``{bench_key_prefix}vector_{async|subproc}_{n}_steps_per_s`` and ``..._scaling`` (the last count over the first)."""
     import functools
 
     import gymnasium as gym
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    kwargs = {"obs_mode": "mesh_true", "start_pool_size": 4, "torch_threads": 1, **env_kwargs}
+    kwargs = {"obs_mode": "mesh_true", "action_mode": "picker", "start_pool_size": 4, "torch_threads": 1, **env_kwargs}
     make = functools.partial(gym.make, f"cloth_env:{spec.id}", **kwargs)  # the module registers the task in a worker
     result: dict[str, Any] = {}
     for kind in ("async", "subproc"):
@@ -152,8 +153,7 @@ def bench_env(quick: bool = False) -> dict[str, Any]:
         for spec in TASKS.values():
             result.update(bench_task(spec, quick, checkpoint))
         for spec in TASKS.values():
-            steps = BENCH_STEPS.get(spec.default_action_mode, (2, 6))[0 if quick else 1]
-            result.update(bench_vector(spec, steps))
+            result.update(bench_vector(spec, BENCH_STEPS["picker"][0 if quick else 1]))
     return result
 
 

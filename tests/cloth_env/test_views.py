@@ -3,6 +3,7 @@ whose view 0 is the generated sample, and the committed store re-simulates from 
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +43,12 @@ def test_a_dataset_compacts_to_quantised_states_and_the_store_only_grows(generat
     generate_dataset(other, 1, CONFIG, seed=6, show_progress=False)
     with pytest.raises(ValueError, match="another seed or generator config"):
         compact_dataset(other, tmp_path / "store")
+    index_path = tmp_path / "store" / "states.json"
+    stored = json.loads(index_path.read_text())
+    index_path.write_text(json.dumps({**stored, "physics": None}))  # a store from before physics was recorded
+    with pytest.raises(ValueError, match="other physics"):
+        compact_dataset(generated / "data", tmp_path / "store")
+    index_path.write_text(json.dumps(stored))
     (tmp_path / "store" / "states_00001.npz").write_bytes(b"garbage")
     with pytest.raises(DatasetError, match="states_00001.npz"):
         open_states(tmp_path / "store")
