@@ -297,7 +297,7 @@ def test_every_option_with_a_value_states_its_default_in_the_help():
                 assert f"default: {shown}" in block, (name, block)
     assert not missing, f"options whose help states no default: {missing}"
     generate = _help_blocks(_subcommands()["generate"].format_help())
-    assert "(default: 1)" in generate["--workers"] and "(default: 0)" in generate["--seed"]
+    assert "[default: 1; with --ray, every core]" in generate["--workers"] and "(default: 0)" in generate["--seed"]
     evaluate = _help_blocks(_subcommands()["evaluate"].format_help())
     assert "(default: 64)" in evaluate["--batch-size"] and "(default: cpu)" in evaluate["--device"]
     assert "[default: all]" in evaluate["--max-samples"]

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from cloth_env.data.generator import GeneratorConfig, apply_action_in_view
+from cloth_env.envs.start_states import EVAL_SETS, load_vertices
 from cloth_env.sim.camera import DepthCamera, camera_model
 from cloth_env.sim.config import SceneConfig
 from cloth_env.sim.simulator import ClothSim
@@ -15,44 +15,41 @@ SHIPPED = [DEFAULT_CHECKPOINT, DEFAULT_CHECKPOINT.with_name("estimator_mlp.safet
 
 
 @pytest.fixture(scope="module")
-def fresh_samples():
-    """Three default-generator samples (seeded, not in any training set): depth (3, H, W), vertices (3, V, 3)."""
+def eval_samples():
+    """The first 16 states of the shipped crumpled evaluation set (no training set holds them; fixed data, so the
+    figures do not move with the simulator), rendered by the default camera: depth (16, H, W), vertices (16, V, 3)."""
     scene = SceneConfig()
     sim = ClothSim(scene)
     camera = DepthCamera(sim.model, scene.camera)
-    depth, vertices = [], []
-    for seed in range(3):
-        sim.reset()
-        rng = np.random.default_rng([99, seed])
-        for _ in range(2):
-            assert apply_action_in_view(sim, GeneratorConfig(), rng, camera.pinhole) is not None
+    vertices = load_vertices(EVAL_SETS["crumpled"], scene.cloth.num_vertices)[:16]
+    depth = []
+    for state in vertices:
+        sim.set_state(state)
         depth.append(camera.render(sim.data))
-        vertices.append(sim.vertices())
     camera.close()
-    return np.stack(depth), np.stack(vertices)
+    return np.stack(depth), vertices
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])
-def test_shipped_checkpoint_fits_the_default_scene(path, fresh_samples):
+def test_shipped_checkpoint_fits_the_default_scene(path, eval_samples):
     est = ClothStateEstimator.from_checkpoint(path)
     scene = SceneConfig()
     est.check_fits(grid_n=scene.cloth.grid_n, image_size=(scene.camera.height, scene.camera.width),
                    cloth_side=scene.cloth.side, camera=camera_model(scene.camera))
     assert est.info["training"]["camera"] is not None
-    depth, vertices = fresh_samples
+    depth, vertices = eval_samples
     # Trained with the symmetric loss, a prediction may carry any of the grid's 8 labellings: mve_sym is the
     # figure. About 4.5 cm (GAT) and 5.5 cm (MLP) on fresh data; the flat template at the centroid gives 9.9 cm.
     assert mve_sym_cm(est.predict(depth), vertices) < 8.0
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=["gat", "mlp"])
-def test_shipped_checkpoint_tolerates_depth_camera_noise(path, fresh_samples):
+def test_shipped_checkpoint_tolerates_depth_camera_noise(path, eval_samples):
     """Trained with 2 mm of pixel noise (``--depth-noise-std 0.002``) and half the images through the sensor
-    model (``--sensor-prob 0.5``): on these samples either costs at most 2 % (GAT 4.41 cm clean, 4.33 with the
-    noise, 4.40 through the sensor; MLP 5.09, 5.19, 5.10). Gaussian noise of 4 mm on every pixel costs 1.45x
-    (GAT) and 1.64x (MLP): the cloth window's height band starts 2 mm above the table, so table pixels enter it."""
+    model (``--sensor-prob 0.5``): on these states either costs at most 2 % (GAT 4.60 cm clean, 4.60 with the
+    noise, 4.71 through the sensor; MLP 5.10, 5.12, 5.18)."""
     est = ClothStateEstimator.from_checkpoint(path)
-    depth, vertices = fresh_samples
+    depth, vertices = eval_samples
     noisy = depth + 0.002 * np.random.default_rng(0).standard_normal(depth.shape, dtype=np.float32)
     sensed = np.stack([SensorModel().apply(d, np.random.default_rng([1, i])) for i, d in enumerate(depth)])
     clean_error = mve_sym_cm(est.predict(depth), vertices)
