@@ -11,9 +11,9 @@ from cloth_env.sim.config import ClothConfig, SceneConfig
 from cloth_env.sim.scene import GRASP_SLOTS, NUM_GRIPPERS, PARK_Z, build_model, grasp_equality_name, mujoco
 
 PHYSICS_REVISION = 2
-"""Revision of how `ClothSim` steps a config (substeps, refinement, the settle rule): with MuJoCo's version the
-physics identity of stored states (`physics_identity`). Revision 1: every record before it was kept; revision 2
-is the first recorded (MuJoCo 4.2.0's)."""
+"""Revision of how `ClothSim` steps a config (substeps, the settle rule): with MuJoCo's version the physics
+identity of stored states (`physics_identity`); raised whenever the stepping changes. Records without a physics
+entry were made under MuJoCo 4.0.1 or older."""
 
 
 def physics_identity() -> dict[str, str | int]:
