@@ -192,7 +192,8 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", required=True, help="output PNG file")
     p.set_defaults(func=_show)
 
-    p = sub.add_parser("stats", help="wrinkle and layer-interpenetration figures of a dataset (JSON)")
+    p = sub.add_parser("stats", help="wrinkle, coverage and layer-interpenetration figures of a dataset or state "
+                                     "store, and the spread of drawn cloths (JSON)")
     p.add_argument("data", help="dataset directory or state store (datasets/crumpled)")
     p.add_argument("--split", choices=("train", "val", "test"), default=None, help="split [default: all samples]")
     p.set_defaults(func=_stats)
