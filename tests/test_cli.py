@@ -353,3 +353,17 @@ def test_noslip_from_release_is_gone(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["generate", "--out", "d", "--samples", "1", "--noslip-from-release"])
     assert "unrecognized arguments: --noslip-from-release" in capsys.readouterr().err
+
+
+def test_ray_alone_uses_every_core_and_workers_wins():
+    import os
+
+    from clothlift.cli.common import worker_count
+
+    parser = build_parser()
+    for command in ("generate", "collect"):
+        base = [command, "--out", "x", "--samples", "1", *(["--policy", "random"] if command == "collect" else [])]
+        assert worker_count(parser.parse_args(base)) == 1
+        assert worker_count(parser.parse_args([*base, "--ray"])) == os.cpu_count()
+        assert worker_count(parser.parse_args([*base, "--ray", "--workers", "3"])) == 3
+        assert worker_count(parser.parse_args([*base, "--ray", "auto"])) == 1  # a cluster's address: --workers or 1
