@@ -7,7 +7,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -15,6 +15,9 @@ from cloth_env.envs.coverage import coverage_ratio
 from clothlift.core.camera import CameraModel
 from clothlift.core.grid import TemplateGraph
 from clothlift.core.storage import MATERIAL_KEYS
+
+if TYPE_CHECKING:
+    from clothlift.core.store import StateStore
 
 
 class Samples(Protocol):
@@ -117,17 +120,18 @@ def cloth_distribution(cloths: np.ndarray) -> dict[str, Any]:
 
 @dataclass
 class _StoreSamples:
-    """A state store's states as `dataset_stats` reads a dataset."""
+    """A state store's states as `dataset_stats` reads a dataset's samples."""
 
+    store: StateStore
     grid_n: int
     camera: CameraModel | None
-    samples: list[SimpleNamespace]
 
     def __len__(self) -> int:
-        return len(self.samples)
+        return len(self.store)
 
     def __getitem__(self, i: int) -> SimpleNamespace:
-        return self.samples[i]
+        store = self.store
+        return SimpleNamespace(vertices=store.vertices[i], cloth_side=store.cloth_side[i], material=store.material[i])
 
 
 def store_stats(directory: str | os.PathLike, lifted_threshold: float = 0.01) -> dict[str, Any]:
@@ -138,6 +142,4 @@ def store_stats(directory: str | os.PathLike, lifted_threshold: float = 0.01) ->
 
     store = open_states(Path(directory))
     camera = camera_model(generator_from_dict(store.index["generator"]).scene.camera)
-    samples = [SimpleNamespace(vertices=store.vertices[i], cloth_side=store.cloth_side[i], material=store.material[i])
-               for i in range(len(store))]
-    return dataset_stats(_StoreSamples(int(store.index["grid_n"]), camera, samples), lifted_threshold)
+    return dataset_stats(_StoreSamples(store, int(store.index["grid_n"]), camera), lifted_threshold)

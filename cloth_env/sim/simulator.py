@@ -289,30 +289,25 @@ class ClothSim:
         return float(np.abs(self.data.qvel[self._dofs]).reshape(-1, 3).max(axis=0).max())
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps of ``timestep``; raise `SimulationUnstableError` if the state blows up.
-
-        A step runs in `ClothConfig.substeps` substeps (``held_substeps`` while a gripper holds the cloth, more for
-        a fine cloth or one with bending), each with the timestep and the edge and grasp time constants divided
-        by their count.
-        """
+        """Advance ``n`` physics steps of ``timestep`` (each in ``held_substeps`` substeps while a gripper
+        holds the cloth, see `ClothConfig.held_substeps`; always ``bending_substeps`` for a cloth with bending:
+        `ClothConfig.substeps`), each with the timestep and the edge and grasp time constants divided by their
+        count; raise `SimulationUnstableError` if the state blows up."""
+        k = self.cloth.substeps(self.holding)
         try:
-            self._advance(n, self.cloth.substeps(self.holding))
+            if k > 1:
+                m = self.model
+                m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / k, self._eq_timeconst / k
+                try:
+                    mujoco.mj_step(m, self.data, n * k)
+                finally:
+                    m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep, self._eq_timeconst
+            else:
+                mujoco.mj_step(self.model, self.data, n)
         except mujoco.FatalError as err:  # e.g. more contacts than the arena holds
             raise SimulationUnstableError(f"MuJoCo stopped at t={self.time:.3f} s: {err}") from err
         self.steps_taken += n
         self.check_stable()
-
-    def _advance(self, n: int, substeps: int) -> None:
-        """``n`` steps of ``timestep`` in ``substeps`` substeps each (see `step`)."""
-        if substeps == 1:
-            mujoco.mj_step(self.model, self.data, n)
-            return
-        m = self.model
-        m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / substeps, self._eq_timeconst / substeps
-        try:
-            mujoco.mj_step(m, self.data, n * substeps)
-        finally:
-            m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep, self._eq_timeconst
 
     def check_stable(self) -> None:
         """Raise `SimulationUnstableError` for NaN/inf state or a vertex faster than ``max_speed``."""
