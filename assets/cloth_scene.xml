@@ -30,7 +30,7 @@
     </body>
     <flexcomp name="cloth" type="grid" dim="2" count="${n} ${n} 1" spacing="${spacing} ${spacing} ${spacing}"
               pos="0 0 ${radius}" mass="${mass}" radius="${radius}" material="cloth">${elasticity}
-      <edge equality="true" solref="${edge_solref}" solimp="${edge_solimp}"/>
+      <edge equality="${edge_equality}" solref="${edge_solref}" solimp="${edge_solimp}"/>
       <contact selfcollide="${selfcollide}" condim="3" friction="${friction} 0.005 0.0001"
                solref="${contact_solref}" solimp="${contact_solimp}" margin="0.001"/>
     </flexcomp>

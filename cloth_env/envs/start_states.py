@@ -55,7 +55,7 @@ EVAL_SETS = {"crumpled": EVAL_DIR / "crumpled_eval", "flat": EVAL_DIR / "flat_ev
 CACHE_VERSION = 2
 OLD_NAMES = {new: old for old, new in RENAMED.items()}
 ADDED_FIELDS = ("table_friction", "bending", "elastic_thickness", "poisson", "bending_integrator", "bending_substeps",
-                "materials", "cloth_sides", "fine_spacing", "fine_substeps")
+                "materials", "cloth_sides", "fine_spacing", "fine_substeps", "held_young")
 """Config fields added since the pool keys were first made: left out of a key while at their defaults."""
 
 

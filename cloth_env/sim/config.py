@@ -87,11 +87,21 @@ class ClothConfig:
     """Substeps added while held to a cloth whose bending plate needs more than one (`substeps`). Records
     written without this field held such cloths at their plate's substeps (`generator_from_dict` reads them so)."""
     held_substeps: int = 2
-    """Physics substeps per ``timestep`` while a gripper holds the cloth, each with the timestep and the
+    """Physics substeps per ``timestep`` while a gripper holds a cloth on its equality edges (``held_young``
+    None, or a cloth with ``bending``), each with the timestep and the
     edge and grasp ``solref`` time constants divided by this (MuJoCo allows a time constant down to two
     timesteps, so a shorter step is what makes the edges stiffer). A fold that pulls free of the pile or
     the table mid-lift jerks the hanging cloth; two substeps keep held edges within 1.10x rest where one
     does not (`docs/results.md`, held stretch)."""
+    held_young: float | None = None
+    """None (the default): a held cloth keeps its equality edges, in ``held_substeps``. Set, the Young's modulus
+    (Pa) of a stretch-elastic membrane `scene.HELD_MEMBRANE_THICKNESS` thick that holds the edges instead while a
+    gripper holds a cloth without bending: `ClothSim` steps a twin model whose edges are this elasticity under
+    MuJoCo's implicit ``discrete`` integrator, at one step a ``timestep`` with no edge constraint rows, and hands
+    the state back to the equality-edge model when the cloth is let go. At 8.5e5 Pa generation is 1.2x faster and
+    a flatten step 1.3x, the settled states' median statistics stay within 5 % and no held edge passes 1.10x,
+    but the scripted fold succeeds in 64 % of the evaluation episodes against 92 % (`docs/results.md`, "Held
+    edges as stretch elasticity"): an option for generation, not the tasks' physics."""
     solver_iterations: int = 30
     """Newton solver iterations cap per step (it converges in about 5)."""
     noslip_iterations: int = 5
@@ -119,6 +129,8 @@ class ClothConfig:
         if min(self.held_substeps, self.bending_substeps, self.fine_substeps) < 1:
             raise ValueError(f"held_substeps, bending_substeps and fine_substeps must be at least 1, got "
                              f"{self.held_substeps}, {self.bending_substeps}, {self.fine_substeps}")
+        if self.held_young is not None and not self.held_young > 0:
+            raise ValueError(f"held_young must be a positive Young's modulus (Pa) or None, got {self.held_young}")
         if self.bending < 0 or self.elastic_thickness <= 0 or not 0 <= self.poisson < 0.5:
             raise ValueError(f"need bending >= 0 N m, elastic_thickness > 0 m and 0 <= poisson < 0.5, got "
                              f"{self.bending}, {self.elastic_thickness}, {self.poisson}")
@@ -139,12 +151,18 @@ class ClothConfig:
         return self.grid_n * self.grid_n
 
     @property
+    def held_elastic(self) -> bool:
+        """Whether held steps run on the stretch-elastic twin model (``held_young``; a cloth without bending)."""
+        return self.held_young is not None and self.bending <= 0
+
+    @property
     def young(self) -> float:
         """Young's modulus (Pa) of the bending elasticity: E = 12 D (1 - nu^2) / t^3 (0 without bending)."""
         return 12.0 * self.bending * (1.0 - self.poisson ** 2) / self.elastic_thickness ** 3
 
     def substeps(self, holding: bool) -> int:
-        """Physics substeps a ``timestep``: ``held_substeps`` while a gripper holds the cloth and 1 otherwise
+        """Physics substeps a ``timestep``: while a gripper holds the cloth 1 on the stretch-elastic twin model
+        (`held_elastic`), else ``held_substeps``; 1 otherwise
         (``fine_substeps`` for a cloth finer than ``fine_spacing``); for a cloth with bending at least
         ``bending_substeps`` unheld, and as many as an explicit plate's stability needs: its highest bending
         frequency grows as sqrt(D / density) / spacing^2, so the step shrinks with it, from the reference of
@@ -153,6 +171,8 @@ class ClothConfig:
         at its plate's two substeps a stiff 0.6 m cloth's held edges reached 1.15x rest (`docs/results.md`,
         "Materials and sizes")."""
         fine = self.spacing < self.fine_spacing * (self.timestep / 0.005) ** 2
+        if holding and self.held_elastic:
+            return 1
         least = self.held_substeps if holding else self.fine_substeps if fine else 1
         if self.bending > 0 and not holding:
             least = max(least, self.bending_substeps)

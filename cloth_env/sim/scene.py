@@ -23,6 +23,12 @@ PARK_Z = 2.0
 """Height (m) of an idle gripper: above the camera, so it never appears in the depth image."""
 
 
+HELD_MEMBRANE_THICKNESS = 0.001
+"""Thickness (m) of the stretch-elastic membrane of the held twin model (`ClothConfig.held_young`)."""
+HELD_MEMBRANE_DAMPING = 0.001
+"""Rayleigh damping (s) of that membrane (MuJoCo's flex elasticity ``damping``)."""
+
+
 def grasp_equality_name(gripper: int, slot: int) -> str:
     return f"grasp{gripper}_{slot}"
 
@@ -31,8 +37,10 @@ def _fmt(values: tuple[float, ...]) -> str:
     return " ".join(f"{v:g}" for v in values)
 
 
-def build_scene_xml(config: SceneConfig) -> str:
-    """Return the MJCF text of the scene described by ``config``."""
+def build_scene_xml(config: SceneConfig, held: bool = False) -> str:
+    """Return the MJCF text of the scene described by ``config``; ``held``: its twin for held steps, whose edges
+    are stretch elasticity (`ClothConfig.held_young`) under the ``discrete`` integrator, without noslip (which
+    MuJoCo refuses there, and `ClothSim` keeps off while held) and without edge constraints."""
     cloth, cam = config.cloth, config.camera
     equalities = "\n".join(
         f'    <connect name="{grasp_equality_name(g, s)}" body1="gripper{g}" body2="cloth_0" anchor="0 0 0" '
@@ -42,8 +50,14 @@ def build_scene_xml(config: SceneConfig) -> str:
     # contacts and 10,600 constraint rows, more than a 64 MB arena holds. The arena is reserved, not touched,
     # so a large one costs address space, not memory.
     memory_mb = max(256, cloth.num_vertices // 4)
-    elasticity, integrator = "", "implicitfast"
-    if cloth.bending > 0:  # MuJoCo integrates flex elasticity explicitly only
+    elasticity, integrator, noslip = "", "implicitfast", cloth.noslip_iterations
+    if held:
+        if not cloth.held_elastic:
+            raise ValueError("this cloth has no held twin model: it needs held_young set and no bending")
+        elasticity = (f'\n      <elasticity young="{cloth.held_young:.9g}" poisson="0" elastic2d="stretch" '
+                      f'thickness="{HELD_MEMBRANE_THICKNESS:g}" damping="{HELD_MEMBRANE_DAMPING:g}"/>')
+        integrator, noslip = "discrete", 0
+    elif cloth.bending > 0:  # MuJoCo integrates flex elasticity explicitly only
         elasticity = (f'\n      <elasticity young="{cloth.young:.9g}" poisson="{cloth.poisson:g}" '
                       f'thickness="{cloth.elastic_thickness:g}" elastic2d="bend"/>')
         integrator = cloth.bending_integrator
@@ -57,7 +71,8 @@ def build_scene_xml(config: SceneConfig) -> str:
         solimp = tuple((a + b) / 2 for a, b in zip((0.9, 0.95, 0.001), CLOTH_CONTACT_SOLIMP, strict=True))
         table_contact = f' priority="1" solref="{_fmt(solref)}" solimp="{_fmt(solimp)}"'
     fields = dict(
-        timestep=f"{cloth.timestep:g}", iterations=cloth.solver_iterations, noslip=cloth.noslip_iterations,
+        timestep=f"{cloth.timestep:g}", iterations=cloth.solver_iterations, noslip=noslip,
+        edge_equality="false" if held else "true",
         integrator=integrator, elasticity=elasticity, table_friction=f"{table_friction:g}",
         table_contact=table_contact,
         memory=f"{memory_mb}M",
@@ -71,8 +86,9 @@ def build_scene_xml(config: SceneConfig) -> str:
     return Template(SCENE_TEMPLATE.read_text()).substitute(fields)
 
 
-def build_model(config: SceneConfig) -> mujoco.MjModel:
-    """Compile the scene; the flex vertex joints get ``config.cloth.vertex_damping``."""
-    model = mujoco.MjModel.from_xml_string(build_scene_xml(config))
+def build_model(config: SceneConfig, held: bool = False) -> mujoco.MjModel:
+    """Compile the scene (``held``: its twin for held steps, see `build_scene_xml`); the flex vertex joints get
+    ``config.cloth.vertex_damping``."""
+    model = mujoco.MjModel.from_xml_string(build_scene_xml(config, held))
     model.dof_damping[:] = config.cloth.vertex_damping
     return model

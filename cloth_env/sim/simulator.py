@@ -12,8 +12,9 @@ from cloth_env.sim.scene import GRASP_SLOTS, NUM_GRIPPERS, PARK_Z, build_model, 
 
 PHYSICS_REVISION = 2
 """Revision of how `ClothSim` steps a config (substeps, the settle rule): with MuJoCo's version the physics
-identity of stored states (`physics_identity`); raised whenever the stepping changes. Records without a physics
-entry were made under MuJoCo 4.0.1 or older."""
+identity of stored states (`physics_identity`); raised whenever the stepping of a config changes (an option
+that steps otherwise, as `ClothConfig.held_young`, is a field of the config). Records without a physics entry
+were made under MuJoCo 4.0.1 or older."""
 
 
 def physics_identity() -> dict[str, str | int]:
@@ -21,6 +22,12 @@ def physics_identity() -> dict[str, str | int]:
     PHYSICS_REVISION}``. Every stored request and cache key of simulated states holds it, so states of another
     MuJoCo or another stepping are never continued or reused as if they were this one's."""
     return {"mujoco": mujoco.__version__, "revision": PHYSICS_REVISION}
+
+
+def _grasp_equalities(model: mujoco.MjModel) -> np.ndarray:
+    """Ids of the grasp equalities in ``model``, ``(NUM_GRIPPERS, GRASP_SLOTS)``."""
+    return np.array([[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, grasp_equality_name(g, s))
+                      for s in range(GRASP_SLOTS)] for g in range(NUM_GRIPPERS)])
 
 
 class SimulationUnstableError(RuntimeError):
@@ -62,8 +69,12 @@ class ClothSim:
         self._eq_timeconst = m.eq_solref[:, 0].copy()  # edge and grasp constraints, at the full timestep
         self._grip_mocap = [int(m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"gripper{g}")])
                             for g in range(NUM_GRIPPERS)]
-        self._grasp_eq = np.array([[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, grasp_equality_name(g, s))
-                                    for s in range(GRASP_SLOTS)] for g in range(NUM_GRIPPERS)])
+        self._grasp_eq = _grasp_equalities(m)
+        self._held_model: mujoco.MjModel | None = None
+        if self.cloth.held_elastic:  # the twin for held steps (`ClothConfig.held_young`); no state of its own
+            self._held_model = build_model(config, held=True)
+            self._held_data = mujoco.MjData(self._held_model)
+            self._held_eq = _grasp_equalities(self._held_model)
         self.grasped: list[np.ndarray] = [np.zeros(0, dtype=np.int64) for _ in range(NUM_GRIPPERS)]
         self.steps_taken = 0
         """Physics steps simulated since construction (never reset; for benchmarks)."""
@@ -289,13 +300,17 @@ class ClothSim:
         return float(np.abs(self.data.qvel[self._dofs]).reshape(-1, 3).max(axis=0).max())
 
     def step(self, n: int = 1) -> None:
-        """Advance ``n`` physics steps of ``timestep`` (each in ``held_substeps`` substeps while a gripper
-        holds the cloth, see `ClothConfig.held_substeps`; always ``bending_substeps`` for a cloth with bending:
-        `ClothConfig.substeps`), each with the timestep and the edge and grasp time constants divided by their
-        count; raise `SimulationUnstableError` if the state blows up."""
+        """Advance ``n`` physics steps of ``timestep``; raise `SimulationUnstableError` if the state blows up.
+
+        While a gripper holds a cloth without bending, on the stretch-elastic twin model at one step each
+        (`ClothConfig.held_young`); otherwise each step in `ClothConfig.substeps` substeps (``held_substeps``
+        while held, ``bending_substeps`` and the plate's for a cloth with bending), each with the timestep and
+        the edge and grasp time constants divided by their count."""
         k = self.cloth.substeps(self.holding)
         try:
-            if k > 1:
+            if self._held_model is not None and self.holding:
+                self._step_held(n)
+            elif k > 1:
                 m = self.model
                 m.opt.timestep, m.eq_solref[:, 0] = self.cloth.timestep / k, self._eq_timeconst / k
                 try:
@@ -308,6 +323,24 @@ class ClothSim:
             raise SimulationUnstableError(f"MuJoCo stopped at t={self.time:.3f} s: {err}") from err
         self.steps_taken += n
         self.check_stable()
+
+    def _step_held(self, n: int) -> None:
+        # The twin has the same bodies, joints and grasp equalities; it takes the whole integration state (warm
+        # start included, so a step depends on the scene's state alone) and gives it back.
+        twin, twin_data, data = self._held_model, self._held_data, self.data
+        assert twin is not None
+        twin_data.time = data.time
+        for name in ("qpos", "qvel", "qacc_warmstart", "mocap_pos", "mocap_quat"):
+            getattr(twin_data, name)[:] = getattr(data, name)
+        twin.eq_obj2id[self._held_eq] = self.model.eq_obj2id[self._grasp_eq]
+        twin.eq_data[self._held_eq] = self.model.eq_data[self._grasp_eq]
+        twin_data.eq_active[self._held_eq] = data.eq_active[self._grasp_eq]
+        mujoco.mj_step(twin, twin_data, n)
+        data.time = twin_data.time
+        for name in ("qpos", "qvel", "qacc_warmstart"):
+            getattr(data, name)[:] = getattr(twin_data, name)
+        mujoco.mj_kinematics(self.model, data)  # body and flex positions, as a render or a reader of data expects
+        mujoco.mj_flex(self.model, data)
 
     def check_stable(self) -> None:
         """Raise `SimulationUnstableError` for NaN/inf state or a vertex faster than ``max_speed``."""

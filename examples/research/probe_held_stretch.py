@@ -57,13 +57,15 @@ def report(tally: dict[str, Any], limit: float, **header: Any) -> dict[str, Any]
             "over_by_hands": dict(hands)}
 
 
-def probe_generator(samples: int, seed: int, limit: float) -> dict[str, Any]:
-    """Generate ``samples`` default samples of shard 0 of ``seed``; per-step worst-edge figures while held."""
+def probe_generator(samples: int, seed: int, limit: float, cloth: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Generate ``samples`` samples of shard 0 of ``seed`` (the default cloth, or with the `ClothConfig` fields in
+    ``cloth``); per-step worst-edge figures while held."""
     from cloth_env.data.generator import GeneratorConfig, generate_shard
     from cloth_env.sim.camera import DepthCamera
+    from cloth_env.sim.config import ClothConfig, SceneConfig
     from cloth_env.sim.simulator import ClothSim
 
-    config = GeneratorConfig()
+    config = GeneratorConfig(scene=SceneConfig(cloth=ClothConfig(**(cloth or {}))))
     sim = ClothSim(config.scene)
     camera = DepthCamera(sim.model, config.scene.camera)
     moves = [0]
@@ -119,11 +121,13 @@ def main() -> None:
     parser.add_argument("--env-kwargs", type=json.loads, default={}, help="JSON keywords for the env")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--limit", type=float, default=1.10)
+    parser.add_argument("--cloth", type=json.loads, default={},
+                        help='JSON ClothConfig fields of the generator\'s cloth, e.g. \'{"held_young": null}\'')
     args = parser.parse_args()
     if args.env:
         result = probe_env(args.steps, args.seed, args.limit, args.env_kwargs)
     else:
-        result = probe_generator(args.samples, args.seed, args.limit)
+        result = probe_generator(args.samples, args.seed, args.limit, args.cloth)
     print(json.dumps(result))
 
 

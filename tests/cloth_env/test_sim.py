@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from cloth_env.data.generator import GeneratorConfig, apply_action, random_action
-from cloth_env.sim.config import ClothConfig
+from cloth_env.sim.config import ClothConfig, SceneConfig
 from cloth_env.sim.simulator import ClothSim, SimulationUnstableError
 
 
@@ -80,6 +80,55 @@ def test_held_steps_run_in_substeps_and_restore_the_timestep_and_solref():
     one.move({0: (0.0, 0.0, 0.2)}, speed=0.5)
     assert sim.steps_taken - 3 == one.steps_taken  # same steps, each split in two for `sim`
     assert not np.allclose(sim.vertices(), one.vertices(), atol=1e-4)
+
+
+TWIN = ClothConfig(held_young=8.5e5)
+
+
+def test_held_steps_run_on_the_elastic_twin_and_hand_the_state_back():
+    from cloth_env.sim.scene import mujoco
+
+    sim = ClothSim(TWIN)  # held steps on the stretch-elastic twin, one step a timestep
+    assert sim.cloth.held_elastic and sim.cloth.substeps(True) == 1 and not ClothConfig().held_elastic
+    assert sim.model.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST  # the model of the free steps
+    sim.grasp(0, (0.25, 0.25))
+    start = sim.time
+    sim.move({0: (0.25, 0.25, 0.3)}, speed=0.5)
+    sim.move({0: (0.0, 0.25, 0.3)}, speed=0.5)
+    assert sim.time == pytest.approx(start + sim.steps_taken * sim.cloth.timestep)  # no substeps
+    assert sim.edge_stretch().max() < 1.06  # held from a corner, 0.3 m up
+    corner = sim.grasped[0][0]
+    assert np.linalg.norm(sim.vertices()[corner] - sim.gripper_positions()[0]) < 0.015  # trails a moving grasp
+    sim.hold(0.1)
+    assert np.linalg.norm(sim.vertices()[corner] - sim.gripper_positions()[0]) < 0.001  # and catches up
+    # the state came back to the scene's own data, positions of its bodies included (what a render reads)
+    flex_xpos = sim.data.flexvert_xpos[:sim.num_vertices]
+    np.testing.assert_allclose(flex_xpos, sim.vertices(), atol=1e-6)
+    sim.release()
+    assert sim.settle() < 2.0 and sim.edge_stretch().max() < 1.10
+
+
+def test_the_held_twin_is_refused_where_it_does_not_apply():
+    from cloth_env.sim.scene import build_scene_xml
+
+    with pytest.raises(ValueError, match="held_young must be a positive"):
+        ClothConfig(held_young=0.0)
+    bending = ClothConfig(held_young=8.5e5, bending=1e-4)  # a plate keeps its equality edges while held
+    assert not bending.held_elastic and bending.substeps(True) >= 2
+    with pytest.raises(ValueError, match="no held twin"):
+        build_scene_xml(SceneConfig(cloth=bending), held=True)
+
+
+def test_a_held_twin_step_depends_on_the_scene_state_alone():
+    a, b = ClothSim(TWIN), ClothSim(TWIN)
+    b.grasp(1, (-0.2, 0.1))
+    b.move({1: (-0.2, 0.1, 0.2)}, speed=0.5)  # b's twin has stepped before
+    b.release()
+    b.reset()
+    for sim in (a, b):
+        sim.grasp(0, (0.1, 0.0))
+        sim.move({0: (0.1, 0.0, 0.15)}, speed=0.5)
+    np.testing.assert_array_equal(a.vertices(), b.vertices())
 
 
 def _dropped_cloth() -> ClothSim:
