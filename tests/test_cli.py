@@ -169,6 +169,15 @@ def test_a_bad_argument_value_is_one_line_and_exit_2(tmp_path, capsys):
     assert capsys.readouterr().err == "clothlift: error: samples and workers must be at least 1\n"
     assert main(["show", str(tmp_path / "d"), "--out", "x.png"]) == 2  # no manifest.json: a DatasetError
     assert capsys.readouterr().err.count("\n") == 1
+    assert main(["generate", "--out", str(tmp_path / "e"), "--samples", "1", "--held-young", "-1"]) == 2
+    assert "held_young must be a positive Young's modulus" in capsys.readouterr().err
+
+
+def test_generate_on_the_held_twin_records_it(tmp_path, capsys):
+    out = tmp_path / "twin"
+    assert main(["generate", "--out", str(out), "--samples", "1", "--held-young", "8.5e5", "--no-progress"]) == 0
+    request = json.loads((out / "generation.json").read_text())
+    assert request["generator"]["scene"]["cloth"]["held_young"] == 8.5e5  # the states say how they were held
 
 
 def test_compact_and_render_of_the_wrong_directory_are_one_line(tmp_path, capsys):

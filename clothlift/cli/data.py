@@ -26,6 +26,8 @@ def _generate(args: argparse.Namespace) -> int:
     if args.image_size:
         scene = dataclasses.replace(scene, camera=dataclasses.replace(scene.camera, width=args.image_size,
                                                                       height=args.image_size))
+    if args.held_young is not None:
+        scene = dataclasses.replace(scene, cloth=dataclasses.replace(scene.cloth, held_young=args.held_young))
     materials = None if args.material == "default" else material_ranges(args.material)
     sides = parse_side_range(args.cloth_side) if args.cloth_side else None
     config = GeneratorConfig(scene=scene, two_gripper_share=args.two_gripper_share, shard_size=args.shard_size,
@@ -146,6 +148,10 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                         "per field")
     p.add_argument("--cloth-side", metavar="MIN:MAX",
                    help="draw each sequence's cloth side (m) in MIN:MAX, within 0.25:0.6 [default: the scene's, 0.5]")
+    p.add_argument("--held-young", type=float, metavar="PA",
+                   help="hold a cloth without bending on a stretch-elastic twin of this Young's modulus (Pa) "
+                        "instead of its equality edges: 8.5e5 makes 1.2x the samples a second with the same "
+                        "median statistics (docs/results.md, \"Held edges as stretch elasticity\") [default: off]")
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
     p.add_argument("--shards", metavar="A:B",
                    help="write only shards A to B-1 of the dataset the full command makes, as a part for "
