@@ -98,8 +98,8 @@ class ClothConfig:
     (Pa) of a stretch-elastic membrane `scene.HELD_MEMBRANE_THICKNESS` thick that holds the edges instead while a
     gripper holds a cloth without bending: `ClothSim` steps a twin model whose edges are this elasticity under
     MuJoCo's implicit ``discrete`` integrator, at one step a ``timestep`` with no edge constraint rows, and hands
-    the state back to the equality-edge model when the cloth is let go. At 8.5e5 Pa generation is 1.2x faster and
-    a flatten step 1.3x, the settled states' median statistics stay within 5 % and no held edge passes 1.10x,
+    the state back to the equality-edge model when the cloth is let go. At 8.5e5 Pa generation is 1.15x faster and
+    a flatten step 1.6x, the settled states' median statistics stay within 5 % and no held edge passes 1.10x,
     but the scripted fold succeeds in 64 % of the evaluation episodes against 92 % (`docs/results.md`, "Held
     edges as stretch elasticity"): an option for generation, not the tasks' physics."""
     solver_iterations: int = 30

@@ -150,7 +150,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                    help="draw each sequence's cloth side (m) in MIN:MAX, within 0.25:0.6 [default: the scene's, 0.5]")
     p.add_argument("--held-young", type=float, metavar="PA",
                    help="hold a cloth without bending on a stretch-elastic twin of this Young's modulus (Pa) "
-                        "instead of its equality edges: 8.5e5 makes 1.2x the samples a second with the same "
+                        "instead of its equality edges: 8.5e5 makes 1.15x the samples a second with the same "
                         "median statistics (docs/results.md, \"Held edges as stretch elasticity\") [default: off]")
     p.add_argument("--shard-size", type=int, default=50, help="samples per shard file")
     p.add_argument("--shards", metavar="A:B",

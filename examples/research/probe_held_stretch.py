@@ -122,7 +122,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--limit", type=float, default=1.10)
     parser.add_argument("--cloth", type=json.loads, default={},
-                        help='JSON ClothConfig fields of the generator\'s cloth, e.g. \'{"held_young": null}\'')
+                        help='JSON ClothConfig fields of the generator\'s cloth, e.g. \'{"held_young": 8.5e5}\'')
     args = parser.parse_args()
     if args.env:
         result = probe_env(args.steps, args.seed, args.limit, args.env_kwargs)

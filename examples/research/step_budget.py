@@ -5,6 +5,7 @@ It wraps `ClothSim`'s motion methods from outside (no change to the code it meas
 measures any checkout: run it under each interpreter to compare two versions on one CPU.
 
     python examples/research/step_budget.py --flatten 2 --fold 4 --samples 12 --out budget.json
+    python examples/research/step_budget.py --samples 10 --flatten 0 --fold 0 --cloth '{"held_young": 8.5e5}'
 
 Phases: the first, second and third `ClothSim.move` of an action are its ``lift``, ``carry`` and ``lower``
 (the generator's two are ``lift`` and ``drag``), a `ClothSim.follow` is ``arc`` (a carry on a half ellipse),
@@ -86,13 +87,14 @@ def summary(totals: dict[str, Any], count: int, wall: float) -> dict[str, Any]:
             "physics_wall_s": round(sum(r["wall_s"] for r in rows.values()), 3), "phases": rows}
 
 
-def run_task(env_id: str, episodes: int, totals: dict[str, Any]) -> dict[str, Any]:
+def run_task(env_id: str, episodes: int, totals: dict[str, Any], cloth: dict[str, Any]) -> dict[str, Any]:
     import gymnasium as gym
 
     import cloth_env  # noqa: F401
     from cloth_env.envs.policies import make_policy
 
-    env = gym.make(env_id, obs_mode="mesh_true", start_states="eval")
+    scene = {"scene": {"cloth": cloth}} if cloth else {}  # an older checkout may not know the keyword
+    env = gym.make(env_id, obs_mode="mesh_true", start_states="eval", **scene)
     policy = make_policy("scripted", env, seed=0)
     totals["phases"].clear()
     steps, scores, start = 0, [], time.perf_counter()
@@ -111,12 +113,13 @@ def run_task(env_id: str, episodes: int, totals: dict[str, Any]) -> dict[str, An
     return {**summary(totals, steps, wall), "steps": steps, "scores": scores}
 
 
-def run_generation(samples: int, totals: dict[str, Any]) -> dict[str, Any]:
+def run_generation(samples: int, totals: dict[str, Any], cloth: dict[str, Any]) -> dict[str, Any]:
     from cloth_env.data.generator import GeneratorConfig, generate_shard
     from cloth_env.sim.camera import DepthCamera
+    from cloth_env.sim.config import ClothConfig, SceneConfig
     from cloth_env.sim.simulator import ClothSim
 
-    config = GeneratorConfig()
+    config = GeneratorConfig(scene=SceneConfig(cloth=ClothConfig(**cloth))) if cloth else GeneratorConfig()
     sim = ClothSim(config.scene)
     camera = DepthCamera(sim.model, config.scene.camera)
     totals["phases"].clear()
@@ -134,12 +137,16 @@ def main() -> None:
     parser.add_argument("--fold", type=int, default=4, help="ClothFold-v0 scripted episodes on mesh_true")
     parser.add_argument("--samples", type=int, default=12, help="generated samples (seed 0, shard 0)")
     parser.add_argument("--out", default=None, help="write the JSON here too")
+    parser.add_argument("--cloth", type=json.loads, default={},
+                        help='JSON ClothConfig fields of the tasks\' and the generator\'s cloth, '
+                             'e.g. \'{"held_young": 8.5e5}\'')
     args = parser.parse_args()
     import torch
 
     torch.set_num_threads(1)
     totals = instrument()
-    result: dict[str, Any] = {"mujoco": totals["mujoco"], "cpu": platform.processor() or platform.machine()}
+    result: dict[str, Any] = {"mujoco": totals["mujoco"], "cpu": platform.processor() or platform.machine(),
+                              "cloth": args.cloth}
     try:
         from clothlift.core.machine import machine_info
 
@@ -147,11 +154,11 @@ def main() -> None:
     except Exception:  # noqa: BLE001 (an older checkout)
         pass
     if args.flatten:
-        result["flatten_step"] = run_task("ClothFlatten-v0", args.flatten, totals)
+        result["flatten_step"] = run_task("ClothFlatten-v0", args.flatten, totals, args.cloth)
     if args.fold:
-        result["fold_step"] = run_task("ClothFold-v0", args.fold, totals)
+        result["fold_step"] = run_task("ClothFold-v0", args.fold, totals, args.cloth)
     if args.samples:
-        result["generated_sample"] = run_generation(args.samples, totals)
+        result["generated_sample"] = run_generation(args.samples, totals, args.cloth)
     text = json.dumps(result, indent=1)
     print(text)
     if args.out:
