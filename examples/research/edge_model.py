@@ -16,20 +16,16 @@ import time
 
 import numpy as np
 
-from cloth_env.sim.config import SceneConfig
-from cloth_env.sim.scene import build_scene_xml, grasp_equality_name, mujoco
+from cloth_env.sim.config import ClothConfig, SceneConfig
+from cloth_env.sim.scene import build_model, grasp_equality_name, mujoco
 
 
-def probe(young: float | None, damping: float = 0.001, steps: int = 400) -> dict[str, float | str | None]:
-    """Lift and drag the default cloth by its corner vertex; ms a step and the worst edge over rest."""
-    xml = build_scene_xml(SceneConfig()).replace('noslip_iterations="5"', 'noslip_iterations="0"')
-    if young is not None:
-        xml = xml.replace('<edge equality="true"', f'<elasticity young="{young:g}" poisson="0" thickness="0.001" '
-                          f'elastic2d="stretch" damping="{damping:g}"/>\n      <edge equality="false"')
-        xml = xml.replace('integrator="implicitfast"', 'integrator="discrete"')
-    m = mujoco.MjModel.from_xml_string(xml)
+def probe(young: float | None, steps: int = 400) -> dict[str, float | str | None]:
+    """Lift and drag the default cloth by its corner vertex; ms a step and the worst edge over rest. ``young``:
+    the scene's held twin of that modulus (`ClothConfig.held_young`); None: the scene's equality edges."""
+    scene = SceneConfig(cloth=ClothConfig(noslip_iterations=0, held_young=young))
+    m = build_model(scene, held=young is not None)
     d = mujoco.MjData(m)
-    m.dof_damping[:] = 0.0015
     bodies = m.flex_vertbodyid[m.flex_vertadr[0]:m.flex_vertadr[0] + m.flex_vertnum[0]]
     edges = m.flex_edge[m.flex_edgeadr[0]:m.flex_edgeadr[0] + m.flex_edgenum[0]]
     rest = np.linalg.norm(m.body_pos[bodies][edges[:, 0]] - m.body_pos[bodies][edges[:, 1]], axis=1)

@@ -119,7 +119,7 @@ def run_generation(samples: int, totals: dict[str, Any], cloth: dict[str, Any]) 
     from cloth_env.sim.config import ClothConfig, SceneConfig
     from cloth_env.sim.simulator import ClothSim
 
-    config = GeneratorConfig(scene=SceneConfig(cloth=ClothConfig(**cloth))) if cloth else GeneratorConfig()
+    config = GeneratorConfig(scene=SceneConfig(cloth=ClothConfig(**cloth)))
     sim = ClothSim(config.scene)
     camera = DepthCamera(sim.model, config.scene.camera)
     totals["phases"].clear()
