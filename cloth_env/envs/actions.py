@@ -60,10 +60,13 @@ class ActionMode:
         self.dim, self.entries = int(dim), entries
         self.space = spaces.Box(-1.0, 1.0, shape=(self.dim,), dtype=np.float32)
         self.grasps = 0
+        self.motion: tuple[np.ndarray, np.ndarray] | None = None
+        """The last action's pick and place points (m), ``(K, 2)`` each for its K grippers, where the mode is a
+        pick-and-place (what tracking carries the estimate through); None before the first or otherwise."""
 
     def reset(self, task: Task) -> None:
         """Called at every episode start."""
-        self.grasps = 0
+        self.grasps, self.motion = 0, None
 
     def check(self, action: Any) -> tuple[np.ndarray, bool]:
         """``(action clipped to [-1, 1] as float64, whether it was clipped)``; raises ValueError on a wrong shape
@@ -267,6 +270,7 @@ class PickPlace(ActionMode):
         for g, vertex in enumerate(grasped):
             sim.grasp_vertex(g, vertex)
         self.grasps += 1
+        self.motion = (np.array(picks[:len(grasped)]), np.array(places[:len(grasped)]))
         held = range(len(grasped))
         start = {g: sim.gripper_positions()[g].astype(np.float64) for g in held}
         end = {g: np.array([*places[g], self.place_height]) for g in held}

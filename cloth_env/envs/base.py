@@ -310,6 +310,11 @@ class ClothEnv(gym.Env):
                 self.action = self.build_action(scale)
         return self.sim
 
+    @property
+    def actions_taken(self) -> int:
+        """Actions of the current episode so far (0 right after `reset`)."""
+        return self._actions
+
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Run one action (see the task's Action Space); ``(obs, reward, terminated, truncated, info)``.
 

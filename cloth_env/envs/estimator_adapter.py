@@ -82,5 +82,15 @@ class EstimatorAdapter:
         depth = np.ascontiguousarray(depth, dtype=np.float32)
         return np.asarray(self.estimator.predict(depth, table="nominal", cloth_side=side, fit=self.fit)[0])
 
+    def track(self, depth: np.ndarray, previous: np.ndarray | None, motion: Any, cloth_side: float | None = None
+              ) -> Any:
+        """`ClothStateEstimator.track` of ``(H, W)`` float32 metres after ``motion`` (an
+        `estimator.inference.tracking.Motion`, world frame) from ``previous`` ``(V, 3)`` metres (None: the
+        first image), for a cloth of ``cloth_side`` (m; None: the environment's): a
+        `estimator.inference.state_estimator.Track`."""
+        side = self.cloth_side if cloth_side is None else cloth_side
+        depth = np.ascontiguousarray(depth, dtype=np.float32)
+        return self.estimator.track(depth, previous, motion, cloth_side=side, fit=True)
+
     def __repr__(self) -> str:
         return f"EstimatorAdapter({self.weights}, loaded={self._estimator is not None})"

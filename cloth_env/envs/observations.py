@@ -7,6 +7,8 @@ neither MuJoCo nor torch (the CLI's choices read `OBS_MODES`).
 
 - `MeshTrue` (``"mesh_true"``): the simulator's vertices (privileged);
 - `MeshEstimated` (``"mesh_estimated"``): the estimator's mesh from the rendered depth image;
+- `MeshTracked` (``"mesh_tracked"``): the previous estimate carried through the last pick-and-place and fitted
+  to the new image (the image's own estimate when the track is lost);
 - `Depth` (``"depth"``): the rendered depth image, scaled to the seen surface's height above the table.
 
 A new mode is one subclass here and one entry of `OBSERVATION_MODES`.
@@ -119,6 +121,38 @@ class MeshEstimated(_Mesh):
         return {"estimate_silhouette_pct": self._silhouette_pct}
 
 
+class MeshTracked(_Mesh):
+    """``(V, 3)`` world-frame vertex positions (m): the estimate of the previous step carried through the last
+    pick-and-place and fitted to the new depth image (`estimator.inference.state_estimator.ClothStateEstimator.
+    track`), or the image's own estimate at an episode's start, after an action that is no pick-and-place, and
+    when the carried mesh explains the image worse than it (the track is lost). Clipped to the position bounds.
+
+    ``info["estimate_silhouette_pct"]`` is its silhouette error against the image (as `MeshEstimated`'s), and
+    ``info["estimate_source"]`` says which estimate it is (``"carried"`` or ``"image"``)."""
+
+    name, estimator = "mesh_tracked", True
+
+    def __init__(self, num_vertices: int, image_size: tuple[int, int]):
+        super().__init__(num_vertices, image_size)
+        self._previous: np.ndarray | None = None
+        self._info: dict[str, Any] = {"estimate_silhouette_pct": float("nan"), "estimate_source": "image"}
+
+    def observe(self, env: Any) -> np.ndarray:
+        from estimator.inference.tracking import Motion
+
+        depth, motion = env.observed_depth(), getattr(env.action, "motion", None)
+        previous = self._previous if env.actions_taken > 0 else None
+        with env.timer("estimate"):
+            step = env.estimator.track(depth, previous, None if motion is None else Motion(
+                *motion, grasp_radius=env.sim.cloth.grasp_radius), env.sim.cloth.side)
+        self._previous = step.vertices
+        self._info = {"estimate_silhouette_pct": step.silhouette_pct, "estimate_source": step.source}
+        return np.clip(step.vertices, POSITION_LOW, POSITION_HIGH)
+
+    def info(self) -> dict[str, Any]:
+        return dict(self._info)
+
+
 class Depth(ObservationMode):
     """``(H, W)`` height of the surface each pixel sees as a share of the camera height:
     ``clip((camera_z - depth) / camera_z, 0, 1)``, 0 for the table and for a pixel the sensor lost."""
@@ -141,7 +175,8 @@ class Depth(ObservationMode):
         return np.where(depth > 0, np.clip((camera_z - depth) / camera_z, 0.0, 1.0), 0.0)
 
 
-OBSERVATION_MODES: dict[str, type[ObservationMode]] = {m.name: m for m in (MeshEstimated, MeshTrue, Depth)}
+OBSERVATION_MODES: dict[str, type[ObservationMode]] = {m.name: m for m in (MeshEstimated, MeshTracked, MeshTrue,
+                                                                           Depth)}
 """Every observation mode by name."""
 OBS_MODES = tuple(OBSERVATION_MODES)
 """The observation mode names."""

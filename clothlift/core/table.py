@@ -133,3 +133,25 @@ def cloth_mask(depth: np.ndarray, camera: CameraModel, plane: np.ndarray, above:
         image = median3(image)
         heights, noise = heights_and_noise(image)
     return valid & (heights > max(above, sigmas * noise)), image
+
+
+OCCLUDER_MARGIN = 0.05
+"""An occluder's pixels lie more than this (m) above every part of the cloth (`occluder_mask`)."""
+
+
+def occluder_mask(depth: np.ndarray, camera: CameraModel, plane: np.ndarray, cloth_top: float,
+                  margin: float = OCCLUDER_MARGIN) -> np.ndarray:
+    """The pixels of ``depth (H, W)`` (m; 0: missing) that see something nearer the camera than any cloth can
+    be: a point more than ``margin`` over ``cloth_top`` (m above the table ``plane (4,)``, the highest point of
+    the cloth as a mesh places it), in a region of such pixels that touches the image border (a robot's arm,
+    a tool reaching in). ``(H, W)`` bool; what such pixels show is neither cloth nor table."""
+    from scipy import ndimage
+
+    image = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
+    heights = to_table_frame(camera.backproject(image), plane)[:, 2].reshape(image.shape)
+    high = (image > 0) & (heights > cloth_top + margin)
+    if not high.any():
+        return high
+    labels, _ = ndimage.label(high)
+    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    return np.isin(labels, border[border > 0])

@@ -35,7 +35,7 @@ import torch
 
 from clothlift.core.camera import CameraModel, table_frame
 from clothlift.core.grid import TemplateGraph, grid_faces, grid_symmetries
-from clothlift.core.table import cloth_mask
+from clothlift.core.table import OCCLUDER_MARGIN, cloth_mask, occluder_mask
 
 ArrayLike = np.ndarray | torch.Tensor
 
@@ -226,12 +226,14 @@ def trtm_l1_cm(pred: ArrayLike, true: ArrayLike, cloth_side: float | np.ndarray)
 
 
 def silhouette_errors(pred: ArrayLike, depth: np.ndarray, cameras: list[CameraModel], planes: np.ndarray,
-                      above: float = 0.003) -> np.ndarray:
+                      above: float = 0.003, occluder_margin: float | None = OCCLUDER_MARGIN) -> np.ndarray:
     """``(B,)`` TRTM's silhouette error, per cent: ``|P XOR O| / |O|`` with ``P`` the pixels whose centres the
     predicted mesh ``(B, V, 3)`` (m, table frame) covers in the camera and ``O`` the pixels of ``depth (B, H, W)``
     (m; 0: missing) that see the cloth: a point more than ``above`` (m) over the table, or more than 4 sigmas of
     the table's noise on a noisy image (`clothlift.core.table.cloth_mask`). ``cameras``: each sample's camera
-    as the rig knows it; ``planes`` ``(B, 4)``: the table in the rig's frame (`clothlift.core.camera`)."""
+    as the rig knows it; ``planes`` ``(B, 4)``: the table in the rig's frame (`clothlift.core.camera`).
+    Pixels of an occluder (more than ``occluder_margin`` m above the mesh's top, touching the image border:
+    `clothlift.core.table.occluder_mask`) count in neither set; None: every pixel counts."""
     vertices = pred.detach().cpu().numpy() if isinstance(pred, torch.Tensor) else np.asarray(pred)
     n = math.isqrt(vertices.shape[1])
     faces = grid_faces(n)
@@ -241,6 +243,10 @@ def silhouette_errors(pred: ArrayLike, depth: np.ndarray, cameras: list[CameraMo
         rig_points = mesh.astype(np.float64) @ rotation.T + translation
         observed, _ = cloth_mask(image, camera, plane, above)
         covered = rasterize(camera.project(rig_points)[faces], image.shape)
+        if occluder_margin is not None:
+            seen = ~occluder_mask(image, camera, plane, float(mesh[:, 2].max()),
+                                  occluder_margin)
+            observed, covered = observed & seen, covered & seen
         out[i] = 100.0 * (covered ^ observed).sum() / max(int(observed.sum()), 1)
     return out
 

@@ -1,8 +1,15 @@
 """A fast fit of a predicted mesh to the depth it was predicted from: a few linear least-squares solves.
 
 The network places the cloth's layers; the depth image says exactly where the top layer is and where the
-cloth is not. `fit_to_depth` keeps the prediction's shape (its edge vectors) and moves it onto what the camera
-sees, in ``iterations`` rounds of: find targets for some vertices, then solve one linear system for all.
+cloth is not. `fit_to_depth` keeps the prediction's shape and its edges' rest lengths (cloth does not stretch)
+and moves it onto what the camera sees, in ``iterations`` rounds of: find targets for some vertices, then solve
+one linear system for all.
+
+What the image shows: a pixel is cloth, bare table, missing (0 or NaN: no point at all) or an **occluder**,
+something nearer the camera than any part of the cloth can be (more than ``occluder_margin`` above the
+prediction's highest vertex, in a region touching the image border: a robot's arm reaching in,
+`clothlift.core.table.occluder_mask`). Missing and occluded pixels give no target: the vertices behind them
+follow their neighbours.
 
 Targets, each a vertex position (m) with a weight:
 
@@ -16,15 +23,16 @@ Targets, each a vertex position (m) with a weight:
 - **coverage**: each observed cloth point (``points`` drawn from the image) pulls its nearest vertex, so the
   outline grows over observed cloth no vertex covers.
 
-The solve: minimise ``smooth * sum_edges |(x_i - x_j) - (p_i - p_j)|^2 + sum_targets w |x_i - t|^2 + prior *
-sum |x_i - p_i|^2`` over the vertices ``x``, with ``p`` the prediction: ``(smooth L + W + prior I) x = smooth L p
-+ W t + prior p`` with ``L`` the template's graph Laplacian, one ``(V, V)`` system with three right-hand sides.
-Hidden vertices follow their visible neighbours through the edge term. It does not change which vertex goes
-where (the labelling). The matrix is symmetric positive definite and banded (a row-major grid's edges join
-vertices at most ``grid_n + 1`` apart), so each solve is a banded Cholesky (`scipy.linalg.solveh_banded`,
-O(V grid_n^2)), and the nearest-point queries of the outline and coverage targets run on k-d trees
-(`scipy.spatial.cKDTree`): the same minimiser and targets as dense solves and all-pairs distances, at a
-fraction of their time.
+The solve: minimise ``smooth * sum_edges |(x_i - x_j) - g_ij|^2 + sum_targets w |x_i - t|^2 + prior *
+sum |x_i - p_i|^2`` over the vertices ``x``, with ``p`` the prediction and ``g_ij`` the edge at its rest length
+along its direction in the previous round (``inextensible``, a local-global solve as in as-rigid-as-possible
+fitting; else the prediction's edge vector ``p_i - p_j``): ``(smooth L + W + prior I) x = smooth D^T g + W t +
+prior p`` with ``D`` the edges' incidence matrix and ``L = D^T D`` the template's graph Laplacian, one
+``(V, V)`` system with three right-hand sides. Hidden vertices follow their visible neighbours through the edge
+term. It does not change which vertex goes where (the labelling). The matrix is symmetric positive definite and
+banded (a row-major grid's edges join vertices at most ``grid_n + 1`` apart), so each solve is a banded
+Cholesky (`scipy.linalg.solveh_banded`, O(V grid_n^2)), and the nearest-point queries of the outline and
+coverage targets run on k-d trees (`scipy.spatial.cKDTree`).
 """
 
 from __future__ import annotations
@@ -38,7 +46,7 @@ from scipy.spatial import cKDTree
 
 from clothlift.core.camera import FLAT_TABLE, CameraModel
 from clothlift.core.grid import TemplateGraph
-from clothlift.core.table import cloth_mask
+from clothlift.core.table import OCCLUDER_MARGIN, cloth_mask, occluder_mask
 
 FLAT = np.asarray(FLAT_TABLE, dtype=np.float64)
 
@@ -64,21 +72,30 @@ class DepthFitConfig:
     """Weight of a surface target."""
     outline_weight: float = 4.0
     """Weight of an outline target."""
-    coverage_weight: float = 4.0
+    coverage_weight: float = 1.0
     """Weight of a coverage target (a vertex pulled by several points: their mean, the weight once)."""
     coverage_gap: float = 0.01
     """A point pulls its nearest vertex, and a vertex over bare table moves to its nearest point, only when the
     two lie more than this (m, in xy) apart."""
-    smooth: float = 1.0
-    """Weight of keeping the prediction's edge vectors."""
+    smooth: float = 16.0
+    """Weight of the edge term (against a surface target's 1: strong, so that the fit barely stretches or
+    shrinks an edge; weaker fits the outline closer at the price of strain, `docs/results.md`)."""
+    inextensible: bool = True
+    """The edge term keeps every edge at its rest length, along the direction it has in the current fit (a
+    local-global solve: cloth does not stretch); False: it keeps the prediction's edge vectors, lengths and all."""
     prior: float = 0.01
     """Weight of staying at the prediction (fixes the hidden vertices' drift)."""
+    occluder_margin: float | None = OCCLUDER_MARGIN
+    """Pixels more than this (m) above the prediction's highest vertex, in regions touching the image border,
+    are occluders (`clothlift.core.table.occluder_mask`: an arm) and give no target; None: every pixel is read."""
     seed: int = 0
     """Seed of the point draw."""
 
     def __post_init__(self) -> None:
         if self.iterations < 0 or self.points < 1 or min(self.smooth, self.prior) <= 0:
             raise ValueError("need iterations >= 0, points >= 1 and smooth, prior > 0")
+        if self.occluder_margin is not None and self.occluder_margin <= 0:
+            raise ValueError(f"occluder_margin must be > 0 m or None, got {self.occluder_margin}")
 
 
 @functools.cache
@@ -133,6 +150,24 @@ def _laplacian_array(grid_n: int, edges: np.ndarray) -> np.ndarray:
     return laplacian
 
 
+def _undirected_edges(template: TemplateGraph) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each undirected edge of ``template`` once: senders ``(E,)``, receivers ``(E,)``, rest lengths ``(E,)`` (m)."""
+    a, b = np.asarray(template.edges, dtype=np.int64)
+    keep = a < b
+    return a[keep], b[keep], np.asarray(template.rest_lengths, dtype=np.float64)[keep]
+
+
+def _edge_rhs(x: np.ndarray, senders: np.ndarray, receivers: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """``D^T g`` ``(V, 3)``: the right-hand side of ``sum_e |(x_i - x_j) - g_e|^2`` with ``g_e`` edge ``e`` at its
+    rest length along its direction in ``x (V, 3)`` (``D`` the edges' incidence matrix, ``D^T D`` the Laplacian)."""
+    d = x[senders] - x[receivers]
+    g = d * (rest / np.maximum(np.linalg.norm(d, axis=1), 1e-12))[:, None]
+    out = np.zeros_like(x)
+    np.add.at(out, senders, g)
+    np.add.at(out, receivers, -g)
+    return out
+
+
 _NEIGHBOURS = np.array([(da, db) for da in (-1, 0, 1) for db in (-1, 0, 1)], dtype=np.int64)
 """``(9, 2)`` cell offsets of a cell and its 8 neighbours."""
 
@@ -169,6 +204,7 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
                          f"{depth.shape}")
     radius = float(template.z0)
     laplacian = _laplacian(template)
+    senders, receivers, rest = _undirected_edges(template)
     system = _system_band(template, config)
     origin = np.asarray(camera.position, dtype=np.float64)
     h, w = depth.shape[1:]
@@ -176,8 +212,12 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
     out = np.empty_like(vertices)
     for k, (predicted, image) in enumerate(zip(vertices, depth, strict=True)):
         mask, image = cloth_mask(image, camera, FLAT, config.above, config.noise_sigmas)
-        world = camera.backproject(image).astype(np.float64)
         valid = image.ravel() > 0
+        if config.occluder_margin is not None:
+            blocked = occluder_mask(image, camera, FLAT, float(predicted[:, 2].max()) + radius, config.occluder_margin)
+            mask &= ~blocked
+            valid &= ~blocked.ravel()
+        world = camera.backproject(image).astype(np.float64)
         near = _near(world[:, :2], predicted[:, :2], config.reach)
         cloth = mask.ravel()
         table = (valid & ~cloth).reshape(h, w)
@@ -188,9 +228,12 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
         observed = observed[rng.integers(0, len(observed), config.points)]
         observed_tree = cKDTree(observed[:, :2])
         surface = np.where(cloth, image.ravel(), 0.0).reshape(h, w)
-        rhs_fixed = config.smooth * laplacian @ predicted + config.prior * predicted
+        shape_rhs = config.smooth * laplacian @ predicted
         x = predicted.copy()
         for _ in range(config.iterations):
+            if config.inextensible:  # local step: each edge at rest length along its current direction
+                shape_rhs = config.smooth * _edge_rhs(x, senders, receivers, rest)
+            rhs_fixed = shape_rhs + config.prior * predicted
             weight, target = np.zeros(len(x)), np.zeros_like(x)
             local = camera.camera_frame(x)
             z = local[:, 2]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,7 @@ from estimator.inference.depth_input import check_depth, fill_missing
 from estimator.inference.refine import RefineConfig, refine_to_depth
 from estimator.inference.sizes import size_factor
 from estimator.inference.symmetries import check_count, mean_of_turns, turned_projections
+from estimator.inference.tracking import Motion, carry
 from estimator.network.checkpoint import CANONICAL, check_fits, checkpoint_paths, label_convention, load_checkpoint
 from estimator.network.config import ModelConfig
 from estimator.network.model import EstimatorModel
@@ -28,6 +30,29 @@ TableSpec = str | np.ndarray
 TABLE_MODES = ("auto", "nominal", "fit")
 READ_TABLES = TABLE_MODES[1:]
 """The two tables an image is read on (``"auto"`` picks one of them): what evaluation compares."""
+
+KEEP_CARRIED_PCT = 5.0
+"""`ClothStateEstimator.track` keeps the carried mesh while its silhouette error is at most this many percentage
+points above the image's own estimate's."""
+
+
+@dataclass(frozen=True)
+class Track:
+    """One step of `ClothStateEstimator.track`.
+
+    Attributes:
+        vertices: ``(V, 3)`` float32 metres, the estimate (row-major grid order, the table at z = 0).
+        source: ``"carried"`` (the previous estimate carried through the motion and fitted to the image) or
+            ``"image"`` (the image's own estimate: no previous one, or the track was lost).
+        silhouette_pct: the estimate's silhouette error against the image (%, `silhouette_errors`).
+        image_silhouette_pct: that of the image's own estimate.
+    """
+
+    vertices: np.ndarray
+    source: str
+    silhouette_pct: float
+    image_silhouette_pct: float
+
 
 DEFAULT_CHECKPOINT = Path(str(files("clothlift.assets") / "estimator_gat.safetensors"))
 """The shipped GAT checkpoint (the repository's ``assets/``, installed as ``clothlift.assets``)."""
@@ -328,6 +353,64 @@ class ClothStateEstimator:
                                                   config) for i in range(len(meshes))])
             out = torch.from_numpy(fitted).to(out.device)
         return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
+
+    def track(self, depth: np.ndarray, previous: np.ndarray | None = None, motion: Motion | None = None,
+              camera: CameraModel | None = None, *, cloth_side: float | None = None,
+              fit: bool | DepthFitConfig = True, keep_pct: float = KEEP_CARRIED_PCT) -> Track:
+        """Estimate the cloth after a pick-and-place from the estimate before it (`estimator.inference.tracking`).
+
+        ``previous`` is carried through ``motion`` (`carry`) and fitted to ``depth`` (the seen vertices onto the
+        surface, the hidden ones kept near their carried place); the image's own estimate (`predict`) is made
+        beside it, and the carried mesh is kept unless its silhouette error is more than ``keep_pct`` percentage
+        points above the image's (the track is lost: a motion the carry does not model, a cloth that slid).
+        Without ``previous`` or ``motion`` (the first image of an episode) it is `predict`'s estimate.
+
+        Args:
+            depth: ``(H, W)`` float32 metres from ``camera`` (None: the training camera).
+            previous: ``(V, 3)`` metres, the estimate before the motion, in the camera's world frame (the table
+                top at z = 0), as `predict` with ``table="nominal"`` gives it.
+            motion: the pick-and-place between the two images, in the same frame.
+            camera: the camera of ``depth``, when it is not the training camera (framing ``"cloth"``).
+            cloth_side: the cloth's side (m), as in `predict`.
+            fit: the fit of both estimates to the image, as in `predict`.
+            keep_pct: see above.
+
+        Returns:
+            A `Track`: the estimate, where it came from, and both silhouette errors.
+        """
+        view = camera or self.camera
+        if view is None:
+            raise ValueError("tracking needs the camera of the depth (camera=, or a checkpoint that records it)")
+        if cloth_side is not None and abs(float(cloth_side) - self.config.cloth_side) > 1e-6:
+            factor = size_factor(cloth_side, self.config.cloth_side)
+            scaled = self.track(depth * factor, None if previous is None else np.asarray(previous) * factor,
+                                None if motion is None else motion.scaled(factor), view.scaled(factor), fit=fit,
+                                keep_pct=keep_pct)
+            return Track(scaled.vertices / factor, scaled.source, scaled.silhouette_pct, scaled.image_silhouette_pct)
+        depth = np.asarray(depth)
+        if depth.ndim != 2:
+            raise ValueError(f"track takes one (H, W) depth image, got shape {depth.shape}")
+        image = np.asarray(self.predict(depth, camera, table="nominal", fit=fit))[0]
+        image_pct = self._silhouette(image, depth, view)
+        if previous is None or motion is None:
+            return Track(image, "image", image_pct, image_pct)
+        previous = np.asarray(previous, dtype=np.float32)
+        if previous.shape != image.shape:
+            raise ValueError(f"previous must be the ({len(image)}, 3) estimate before the motion, got {previous.shape}")
+        carried = carry(previous, motion, self.model.template)
+        if fit is not False:
+            carried = fit_to_depth(carried[None], depth[None], view, self.model.template,
+                                   fit if isinstance(fit, DepthFitConfig) else None)[0]
+        carried_pct = self._silhouette(carried, depth, view)
+        if carried_pct <= image_pct + keep_pct:
+            return Track(carried, "carried", carried_pct, image_pct)
+        return Track(image, "image", image_pct, image_pct)
+
+    @staticmethod
+    def _silhouette(mesh: np.ndarray, depth: np.ndarray, camera: CameraModel) -> float:
+        from estimator.evaluation.metrics import silhouette_errors
+
+        return float(silhouette_errors(mesh[None], depth[None], [camera], np.asarray([FLAT_TABLE]))[0])
 
     def _turned(self, x: torch.Tensor, projection: torch.Tensor | None, cameras: list[CameraModel] | None,
                 symmetries: int) -> torch.Tensor:
