@@ -11,8 +11,8 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from cloth_env.envs.coverage import coverage_ratio
 from clothlift.core.camera import CameraModel
+from clothlift.core.coverage import coverage_ratio
 from clothlift.core.grid import TemplateGraph
 from clothlift.core.storage import MATERIAL_KEYS
 
@@ -64,7 +64,7 @@ def dataset_stats(data: Samples, lifted_threshold: float = 0.01) -> dict[str, An
         vertex centre), ``min_vertex_z_sample`` (its sample index, for ``clothlift show``) and
         ``samples_below_radius`` (samples with a vertex centre more than one flex radius below the
         table top); height percentiles; coverage percentiles (projected area over the flat cloth's,
-        `cloth_env.envs.coverage.coverage_ratio`); ``share_in_view``: share of samples whose vertices all project
+        `clothlift.core.coverage.coverage_ratio`); ``share_in_view``: share of samples whose vertices all project
         inside the image; ``max_edge_stretch_percentiles_50_90_100``: of each sample's longest mesh edge
         over its rest length, and ``max_edge_stretch_sample``, the sample with the longest; where the samples'
         cloths differ, ``cloths``: the 0/10/50/90/100th percentiles of their sides (m) and of every material field

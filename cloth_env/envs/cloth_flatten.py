@@ -9,7 +9,7 @@ from gymnasium.utils import EzPickle
 
 from cloth_env.envs.actions import ActionMode, PickerConfig, PickPlaceConfig, make_action
 from cloth_env.envs.base import ClothEnv
-from cloth_env.envs.coverage import coverage_ratio
+from clothlift.core.coverage import coverage_ratio
 
 
 class ClothFlattenEnv(ClothEnv, EzPickle):
@@ -18,7 +18,7 @@ class ClothFlattenEnv(ClothEnv, EzPickle):
     ## Description
     A square cloth (0.5 m, 21x21 vertices) lies crumpled on the table (a generator start state, as in
     ``ClothLift-v0``). Pick-and-place actions spread it out. The score is its coverage
-    (`cloth_env.envs.coverage`): the area of the union of the mesh's triangles projected on the table, on a
+    (`clothlift.core.coverage`): the area of the union of the mesh's triangles projected on the table, on a
     5 mm raster, divided by the flat cloth's area on the same raster (1.0 flat, about 0.5 to 0.8 crumpled).
     Which part of the cloth lies where decides which pick spreads it, so a mesh state (``mesh_estimated``,
     ``mesh_true``) helps where a depth image only shows the heap's outline.

@@ -144,7 +144,7 @@ class MeshTracked(_Mesh):
         previous = self._previous if env.actions_taken > 0 else None
         with env.timer("estimate"):
             step = env.estimator.track(depth, previous, None if motion is None else Motion(
-                *motion, grasp_radius=env.sim.cloth.grasp_radius), env.sim.cloth.side)
+                motion[0], motion[1], env.sim.cloth.grasp_radius), env.sim.cloth.side)
         self._previous = step.vertices
         self._info = {"estimate_silhouette_pct": step.silhouette_pct, "estimate_source": step.source}
         return np.clip(step.vertices, POSITION_LOW, POSITION_HIGH)

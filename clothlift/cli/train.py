@@ -86,19 +86,19 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.threads is not None:
         torch.set_num_threads(args.threads)
 
-    from estimator.inference.refine import RefineConfig
+    from estimator.inference.depth_fit import RefineConfig
 
+    fit: bool | RefineConfig = RefineConfig(steps=args.refine_steps) if args.fit == "refine" else args.fit == "fast"
     result = evaluate(args.checkpoint, args.data, args.split, seed=args.seed, max_samples=args.max_samples,
-                      batch_size=args.batch_size, device=args.device, table=args.table, depth_fit=args.depth_fit,
-                      symmetries=args.symmetries,
-                      refine=RefineConfig(steps=args.refine_steps) if args.refine_steps else None)
+                      batch_size=args.batch_size, device=args.device, table=args.table, fit=fit,
+                      symmetries=args.symmetries)
     if args.figures:
         result["figures"] = [str(p) for p in write_figures(args.checkpoint, args.data, args.figures, args.split,
                                                            args.baseline, seed=args.seed)]
     if args.baseline:
         result["baseline"] = evaluate(args.baseline, args.data, args.split, seed=args.seed,
                                       max_samples=args.max_samples, batch_size=args.batch_size, device=args.device,
-                                      table=args.table, depth_fit=args.depth_fit, symmetries=args.symmetries)
+                                      table=args.table, fit=fit, symmetries=args.symmetries)
     if args.json:
         json.dump(result, sys.stdout, indent=1)
         print()
@@ -198,19 +198,19 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-size", type=int, default=64, help="inference batch size")
     p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads [default: all cores]")
-    p.add_argument("--refine-steps", type=int, default=0, metavar="N",
-                   help="also score the predictions fitted to their depth images in N Adam steps "
-                        "(estimator.inference.refine; 150 is the usual fit, 0: off)")
-    p.add_argument("--table", choices=("nominal", "fit"), default="nominal",
+    p.add_argument("--fit", choices=("fast", "refine", "none"), default="fast",
+                   help="the fit of the predictions to their depth, as predict(fit=) takes it "
+                        "(estimator.inference.depth_fit): 'fast' (predict's default), 'refine' (gradient descent, "
+                        "--refine-steps Adam steps, about a second a sample) or 'none' (the network's meshes)")
+    p.add_argument("--refine-steps", type=int, default=150, metavar="N", help="Adam steps of --fit refine")
+    p.add_argument("--table", choices=("auto", "nominal", "fit"), default="auto",
                    help="where the table is. Each sample is read with its recorded camera and cloth side where "
-                        "they differ from the checkpoint's. 'nominal': the table top at z = 0 of the rig's frame (the "
-                        "frame of the camera's pose); a recorded true table plane is not used to predict, only to "
-                        "move the labels into the rig's frame, where the prediction is scored. 'fit': the plane "
-                        "fitted to each depth image (framing 'cloth' checkpoints), prediction and labels both in "
-                        "the table's frame")
-    p.add_argument("--depth-fit", action="store_true",
-                   help="score the predictions after the fit to the depth, as predict() gives them by default "
-                        "(estimator.inference.depth_fit) [default: the network's meshes]")
+                        "they differ from the checkpoint's. 'auto': as predict() picks ('fit' for a framing 'cloth' "
+                        "checkpoint that records its camera, else 'nominal'). 'nominal': the table top at z = 0 of "
+                        "the rig's frame (the frame of the camera's pose); a recorded true table plane is not used "
+                        "to predict, only to move the labels into the rig's frame, where the prediction is scored. "
+                        "'fit': the plane fitted to each depth image (framing 'cloth' checkpoints), prediction and "
+                        "labels both in the table's frame")
     p.add_argument("--symmetries", type=int, choices=COUNTS, default=1,
                    help="average the predictions of the world turned by quarter turns (4) and mirrored (8), as "
                         "predict(symmetries=) does (estimator.inference.symmetries) [default: 1, none]")

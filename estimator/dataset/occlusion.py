@@ -103,8 +103,8 @@ def occlusion_mask(cloth: np.ndarray, fraction: float, shape: str, rng: np.rando
 
 
 def occlude(depth: np.ndarray, fraction: float, shape: str, fill: float, seed: int = 0,
-            table: float | None = None, threshold: float = 0.002, far: float | None = None
-            ) -> tuple[np.ndarray, np.ndarray]:
+            table: float | None = None, threshold: float = 0.002, far: float | None = None,
+            near: float | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Occlude ``fraction`` of each image's cloth area, repeatably.
 
     Args:
@@ -114,6 +114,7 @@ def occlude(depth: np.ndarray, fraction: float, shape: str, fill: float, seed: i
         fill: depth written to erased pixels, metres (an arm writes its own nearer depth instead).
         seed: image ``i`` uses ``np.random.default_rng([seed, i])``.
         table, threshold, far: cloth detection (`cloth_mask`).
+        near: the camera's near clipping distance (m): an arm is never nearer (a camera sees nothing nearer).
 
     Returns:
         The occluded copy ``(N, H, W)`` float32 and the achieved cloth fractions ``(N,)``.
@@ -126,7 +127,10 @@ def occlude(depth: np.ndarray, fraction: float, shape: str, fill: float, seed: i
         cloth = cloth_mask(image, below, threshold, far)
         mask = occlusion_mask(cloth, fraction, shape, rng)
         achieved[i] = (mask & cloth).sum() / max(cloth.sum(), 1)
-        image[mask] = below - rng.uniform(*ARM_HEIGHT) if shape == "arm" else fill
+        if shape == "arm":
+            image[mask] = max(below - rng.uniform(*ARM_HEIGHT), near or 0.0)
+        else:
+            image[mask] = fill
     return out, achieved
 
 

@@ -14,9 +14,10 @@ checkpoint's training camera, with its cloth side where that is not the checkpoi
   are in the true table's frame. An image where the fit fails is read on the nominal table (``table_fit``
   counts them).
 
-Samples with the training camera, the checkpoint's side and the nominal table are predicted in batches by
-`predict_batched` exactly as before; the others by `ClothStateEstimator.predict` in groups that share camera and
-side (one model call an image where the table is fitted).
+Samples are predicted by `ClothStateEstimator.predict` with its fit (``fit``, the fast fit by default), in groups
+that share camera and side (one model call an image where the table is fitted); the network's meshes alone
+(``fit=False``) of samples with the training camera, the checkpoint's side and the nominal table come from
+`EstimatorModel.meshes` in batches.
 
 Occlusion covers 10, 25 and 40% of each image's cloth area (`estimator.dataset.occlusion`) with one occluder of
 each shape in `SHAPES`: a rectangle or a non-rectangular blob, erased and filled like training cutout (the
@@ -39,10 +40,22 @@ from clothlift.core.storage import camera_of, open_dataset
 from clothlift.core.table import TableFitError, camera_in_table_frame
 from estimator.dataset.occlusion import SHAPES, drop_pixels, occlude
 from estimator.dataset.views import Views, views_of
-from estimator.evaluation.metrics import edge_strain, per_vertex_error_sym, silhouette_errors, summary
-from estimator.inference.refine import RefineConfig, refine_to_depth
-from estimator.inference.state_estimator import READ_TABLES, ClothStateEstimator, predict_batched
+from estimator.evaluation.metrics import (
+    edge_strain,
+    per_sample_trtm_l1,
+    per_vertex_error_sym,
+    silhouette_errors,
+    summary,
+)
+from estimator.inference.depth_fit import DepthFitConfig, RefineConfig
+from estimator.inference.state_estimator import READ_TABLES, TABLE_MODES, ClothStateEstimator, FitOption
 
+COVERAGE_BINS = (0.0, 0.3, 0.45, 0.6, 0.75, 1.01)
+"""Edges of the crumpling bins: a true state's coverage (`clothlift.core.coverage.coverage_ratio`, its projected
+area over the flat cloth's; a heap covers little)."""
+TRTM_MIX = (0.13, 0.41, 0.26, 0.16, 0.04)
+"""The share of TRTM's published simulated test set in each of `COVERAGE_BINS` (median coverage 0.44): figures
+weighted by it compare with TRTM's at the same crumpling."""
 LEVELS = (0.0, 0.10, 0.25, 0.40)
 MISSING_SHARES = (0.03, 0.10)
 """Shares of an image's pixels made missing (0) in the ``missing`` rows, half of them at depth edges."""
@@ -126,7 +139,7 @@ def _groups(est: ClothStateEstimator, views: Views) -> list[tuple[CameraModel | 
 
 
 def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, table: str = "nominal",
-                  batch_size: int = 64, device: str = "cpu", depth_fit: bool = False, symmetries: int = 1
+                  batch_size: int = 64, fit: FitOption = False, symmetries: int = 1
                   ) -> tuple[np.ndarray, np.ndarray | None, int]:
     """Predict every sample as it was recorded.
 
@@ -136,8 +149,7 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
         views: each sample's camera, side and true table (`load_views`).
         table: ``"nominal"`` (the table at z = 0 of the rig's frame) or ``"fit"`` (fitted to each image).
         batch_size: images a model call.
-        device: torch device of `predict_batched`.
-        depth_fit: fit each prediction to its depth (`estimator.inference.depth_fit`, `predict(fit=True)`).
+        fit: the fit of each prediction to its depth, as `ClothStateEstimator.predict` takes it.
         symmetries: average over this many turns of the world (`estimator.inference.symmetries`; 1: none).
 
     Returns:
@@ -151,8 +163,8 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
     planes = np.tile(np.asarray(FLAT_TABLE, dtype=np.float64), (len(depth), 1)) if table == "fit" else None
     failures = 0
     for camera, side, indices in _groups(est, views):
-        if table == "nominal" and camera is None and side is None and not depth_fit and symmetries == 1:
-            pred[indices] = predict_batched(est.model, depth[indices], batch_size, device)
+        if table == "nominal" and camera is None and side is None and fit is False and symmetries == 1:
+            pred[indices] = est.model.meshes(depth[indices], batch_size)
             continue
         if planes is not None:
             for i in indices:
@@ -163,7 +175,7 @@ def predict_views(est: ClothStateEstimator, depth: np.ndarray, views: Views, tab
         for start in range(0, len(indices), batch_size):
             chunk = indices[start:start + batch_size]
             spec: str | np.ndarray = "nominal" if planes is None else planes[chunk]
-            pred[chunk] = np.asarray(est.predict(depth[chunk], camera, table=spec, cloth_side=side, fit=depth_fit,
+            pred[chunk] = np.asarray(est.predict(depth[chunk], camera, table=spec, cloth_side=side, fit=fit,
                                                  symmetries=symmetries))
     return pred, planes, failures
 
@@ -226,21 +238,64 @@ def visibility_errors(pred: np.ndarray, vertices: np.ndarray, depth: np.ndarray,
             "mve_sym_hidden_cm": float(error[~visible].mean()) if (~visible).any() else float("nan")}
 
 
+def fit_record(fit: FitOption) -> dict[str, Any]:
+    """What ``fit=`` of `ClothStateEstimator.predict` ran: ``{"method": "fast" | "refine" | "none", "config": its
+    settings (None for "none")}``."""
+    from dataclasses import asdict
+
+    if fit is False:
+        return {"method": "none", "config": None}
+    if isinstance(fit, RefineConfig):
+        return {"method": "refine", "config": asdict(fit)}
+    return {"method": "fast", "config": asdict(fit if isinstance(fit, DepthFitConfig) else DepthFitConfig())}
+
+
+def crumpling(pred: np.ndarray, labels: np.ndarray, vertices: np.ndarray, sides: np.ndarray, grid_n: int
+              ) -> dict[str, Any]:
+    """TRTM's L1 by how crumpled the true states are: ``{"bins": [{"coverage": [lo, hi], "n", "trtm_l1_cm"}, ...],
+    "trtm_mix": {"trtm_l1_cm", "weights", "missing_bins"}}``, the bins of `COVERAGE_BINS` and their means weighted
+    by `TRTM_MIX` (over the bins that hold samples, the weights renormalised; ``missing_bins`` names the others).
+
+    Args:
+        pred, labels: ``(N, V, 3)`` predictions and the labels they are scored against (m).
+        vertices: ``(N, V, 3)`` the true states in their table frame (m), whose coverage bins them.
+        sides: ``(N,)`` cloth sides (m).
+        grid_n: vertices per cloth side.
+    """
+    from clothlift.core.coverage import coverage_ratio
+
+    error = per_sample_trtm_l1(pred, labels, sides) * 100
+    coverage = np.array([coverage_ratio(v, grid_n, float(side)) for v, side in zip(vertices, sides, strict=True)])
+    edges = np.asarray(COVERAGE_BINS)
+    bins = np.digitize(coverage, edges[1:-1])
+    rows = [{"coverage": [float(edges[b]), float(edges[b + 1])], "n": int((bins == b).sum()),
+             "trtm_l1_cm": float(error[bins == b].mean()) if (bins == b).any() else None}
+            for b in range(len(edges) - 1)]
+    held = [b for b, row in enumerate(rows) if row["n"]]
+    weights = np.asarray(TRTM_MIX)[held]
+    mix = float(sum(w * rows[b]["trtm_l1_cm"] for w, b in zip(weights, held, strict=True)) / weights.sum()) \
+        if held else float("nan")
+    return {"bins": rows, "coverage_median": float(np.median(coverage)) if len(coverage) else float("nan"),
+            "trtm_mix": {"trtm_l1_cm": mix, "weights": list(TRTM_MIX),
+                         "missing_bins": [rows[b]["coverage"] for b in range(len(rows)) if not rows[b]["n"]]}}
+
+
 def occluded_inputs(depth: np.ndarray, fraction: float, shape: str, fill: float, z0: float, seed: int = 0,
-                    far: float | None = None) -> tuple[np.ndarray, float]:
-    """The split's depth with ``fraction`` of each cloth erased, and the mean achieved fraction."""
+                    far: float | None = None, near: float | None = None) -> tuple[np.ndarray, float]:
+    """The split's depth with ``fraction`` of each cloth erased, and the mean achieved fraction (``far``, ``near``:
+    the camera's clipping distances, m)."""
     if fraction == 0:
         return depth, 0.0
-    occluded, achieved = occlude(depth, fraction, shape, fill, seed=seed, threshold=cloth_threshold(z0), far=far)
+    occluded, achieved = occlude(depth, fraction, shape, fill, seed=seed, threshold=cloth_threshold(z0), far=far,
+                                 near=near)
     return occluded, float(achieved.mean())
 
 
 def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: str = "test",
              levels: tuple[float, ...] = LEVELS, shapes: tuple[str, ...] = SHAPES, seed: int = 0,
-             max_samples: int | None = None, batch_size: int = 64, device: str = "cpu",
-             refine: RefineConfig | None = None, surface: bool = True, table: str = "nominal",
-             missing: tuple[float, ...] = MISSING_SHARES, depth_fit: bool = False, symmetries: int = 1
-             ) -> dict[str, Any]:
+             max_samples: int | None = None, batch_size: int = 64, device: str = "cpu", surface: bool = True,
+             table: str = "auto", missing: tuple[float, ...] = MISSING_SHARES, fit: FitOption = True,
+             symmetries: int = 1) -> dict[str, Any]:
     """Metrics of a checkpoint on a dataset split, each sample read as it was recorded (the module docstring).
 
     Args:
@@ -255,37 +310,41 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         max_samples: evaluate only the first this many samples.
         batch_size: inference batch size.
         device: torch device.
-        refine: also score the unoccluded predictions after `estimator.inference.refine.refine_to_depth` (the result's
-            ``"refined"``: ``l1``, ``mve_cm``, ``mve_sym_cm``, ``visibility``, ``seconds_per_sample``); only for
-            samples read with the training camera, the checkpoint's side and the nominal table.
         surface: also compute ``p2s_cm``, the slowest metric (its cost: docs/experiments.md, "Losses, labels and
             metrics"); False leaves it out.
-        table: ``"nominal"`` (the table top at z = 0 of the rig's frame, scored in the rig's frame) or ``"fit"``
-            (fitted to each image, scored in the table's frame): the module docstring.
+        table: ``"auto"`` (the default: as `ClothStateEstimator.predict` picks, ``"fit"`` for a framing
+            ``"cloth"`` checkpoint that records its camera, else ``"nominal"``), ``"nominal"`` (the table top at
+            z = 0 of the rig's frame, scored in the rig's frame) or ``"fit"`` (fitted to each image, scored in the
+            table's frame): the module docstring.
         missing: shares of the pixels made missing for the ``"missing"`` rows (empty: none).
-        depth_fit: score the predictions after the fit to the depth (`estimator.inference.depth_fit`), as
-            `ClothStateEstimator.predict` gives them by default.
+        fit: the fit of the predictions to the depth, as `ClothStateEstimator.predict` takes it (its default:
+            the fast fit); False scores the network's meshes.
         symmetries: average the predictions of this many turns of the world (1, 4 or 8,
             `estimator.inference.symmetries`; ``predict(symmetries=)``).
 
     Returns:
         ``{"l1": m, "mve_cm": cm, "mve_sym_cm": cm, "p2s_cm": cm, "edge_strain": ratio, "trtm_l1_cm": cm,
         "silhouette_pct": per cent (where the dataset records its cameras), "edge_strain_true":
-        the truth's, "labels": ..., "num_samples": N, "table": mode, "views": {"own_camera": samples read
-        with their own camera, "own_side": samples of another side, "offset_table": samples whose table is not
-        z = 0}, "table_fit": {"failures", "offset_error_mm", "tilt_error_deg"} (``"fit"`` only: the fitted
-        planes against the recorded ones, mean over samples), ...,
+        the truth's, "labels": ..., "num_samples": N, "table": the mode read, "depth_fit": whether a fit ran,
+        "fit": {"method": "fast", "refine" or "none", "config": its settings}, "crumpling": `crumpling`,
+        "views": {"own_camera": samples read with their own camera, "own_side": samples of another side,
+        "offset_table": samples whose table is not z = 0}, "table_fit": {"failures", "offset_error_mm",
+        "tilt_error_deg"} (``"fit"`` only: the fitted planes against the recorded ones, mean over samples), ...,
         "visibility": `visibility_errors` (or None), "occlusion": {shape: {"10": {"l1", "mve_cm", "mve_sym_cm",
         "p2s_cm", "edge_strain", "occluded_fraction"}, ...}}, "missing": {"3": {...}, "10": {...}}}`` (with
         3 % and 10 % of the pixels missing, half at depth edges, filled as `predict` fills them); the
         top-level metrics are unoccluded
         (`estimator.evaluation.metrics`).
     """
-    if table not in READ_TABLES:
-        raise ValueError(f"table must be one of {READ_TABLES}, got {table!r}")
+    if table not in TABLE_MODES:
+        raise ValueError(f"table must be one of {TABLE_MODES}, got {table!r}")
     t0 = time.perf_counter()
     depth, vertices, manifest = load_split(data_dir, split, max_samples)
     est = open_for_data(checkpoint, manifest, depth, data_dir).to(device)
+    if table == "auto":
+        table = "nominal" if est.config.framing != "cloth" or est.camera is None else "fit"
+    if est.camera is None:
+        fit = False  # predict fits only with the camera known: the record says what ran
     vertices = est.in_labelling(vertices)
     camera = camera_of(manifest)
     far = None if camera is None else camera.zfar
@@ -296,7 +355,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
     labels = scored_labels(vertices, views, table)
 
     def predicted(x: np.ndarray) -> tuple[np.ndarray, np.ndarray | None, int]:
-        return predict_views(est, x, views, table, batch_size, device, depth_fit, symmetries)
+        return predict_views(est, x, views, table, batch_size, fit, symmetries)
 
     pred, fitted, failures = predicted(depth)
     clean = summary(pred, labels, surface, sides)
@@ -313,36 +372,23 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
         visibility = None
     result: dict[str, Any] = {"checkpoint": str(checkpoint), "arch": est.config.arch, "data": str(data_dir),
                               "split": split, "labels": est.labels, "num_samples": int(len(depth)), **clean,
-                              "edge_strain_true": edge_strain(vertices, sides), "table": table, "depth_fit": depth_fit,
+                              "edge_strain_true": edge_strain(vertices, sides), "table": table,
+                              "depth_fit": fit is not False, "fit": fit_record(fit),
                               "views": {"own_camera": int(sum(len(i) for c, _, i in groups if c is not None)),
                                         "own_side": int(sum(len(i) for _, s, i in groups if s is not None)),
                                         "offset_table": int((~views.flat()).sum())},
-                              "visibility": visibility, "occlusion": {}}
+                              "visibility": visibility,
+                              "crumpling": crumpling(pred, labels, vertices, sides, est.grid_n), "occlusion": {}}
     if fitted is not None:
         tilt = np.degrees(np.arccos(np.clip((fitted[:, :3] * planes[:, :3]).sum(1), -1.0, 1.0)))
         result["table_fit"] = {"failures": failures,
                                "offset_error_mm": float(np.abs(fitted[:, 3] - planes[:, 3]).mean() * 1000),
                                "tilt_error_deg": float(tilt.mean())}
-    if refine is not None:
-        if camera is None:
-            raise ValueError(f"{data_dir} records no camera: the fit to the depth needs it (evaluate without "
-                             "--refine-steps)")
-        if not plain:
-            raise ValueError(f"{data_dir} has views of their own camera, side or table, or --table fit: the fit "
-                             "to the depth reads the training camera on the nominal table only (evaluate without "
-                             "--refine-steps)")
-        started = time.perf_counter()
-        refined = np.concatenate([refine_to_depth(pred[i:i + batch_size], depth[i:i + batch_size],
-                                                  camera, est.model.template, refine)
-                                  for i in range(0, len(depth), batch_size)])
-        seconds = (time.perf_counter() - started) / len(depth)
-        result["refined"] = {**summary(refined, vertices, surface, sides),
-                             "visibility": visibility_errors(refined, vertices, depth, manifest),
-                             "seconds_per_sample": seconds}
     for shape in shapes:
         result["occlusion"][shape] = {}
         for fraction in levels:
-            x, achieved = occluded_inputs(depth, fraction, shape, est.fill_value, est.config.cloth_z0, seed, far)
+            x, achieved = occluded_inputs(depth, fraction, shape, est.fill_value, est.config.cloth_z0, seed, far,
+                                          None if camera is None else camera.znear)
             metrics = clean if fraction == 0 else summary(predicted(x)[0], labels, surface, sides)
             result["occlusion"][shape][f"{round(fraction * 100)}"] = {**metrics, "occluded_fraction": achieved}
     result["missing"] = {f"{round(share * 100)}": summary(predicted(drop_pixels(depth, share, seed))[0], labels,
@@ -355,6 +401,7 @@ def evaluate(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, split: 
 def format_table(result: dict[str, Any]) -> str:
     """A plain-text table of an `evaluate` result."""
     table = f", table {result['table']}" if "table" in result else ""
+    table += f", fit {result['fit']['method']}" if "fit" in result else ""
     lines = [f"{result['arch']} on {result['data']} [{result['split']}], {result['num_samples']} samples{table}",
              f"{'occlusion':<14}{'l1 (m)':>10}{'mve (cm)':>10}{'mve_sym (cm)':>14}{'p2s (cm)':>10}"
              f"{'strain':>8}{'occluded':>10}"]
@@ -369,6 +416,12 @@ def format_table(result: dict[str, Any]) -> str:
                  f"predicted, {result['edge_strain_true']:.3f} true")
     silhouette = f", silhouette error {result['silhouette_pct']:.1f} %" if "silhouette_pct" in result else ""
     lines.append(f"TRTM's figures: L1 per coordinate on a 0.3 m cloth {result['trtm_l1_cm']:.2f} cm{silhouette}")
+    if result.get("crumpling"):
+        c = result["crumpling"]
+        bins = ", ".join(f"{b['coverage'][0]:g}-{min(b['coverage'][1], 1.0):g}: "
+                         + ("-" if b["trtm_l1_cm"] is None else f"{b['trtm_l1_cm']:.2f}") for b in c["bins"])
+        lines.append(f"L1 by coverage ({bins} cm); at TRTM's crumpling mix {c['trtm_mix']['trtm_l1_cm']:.2f} cm "
+                     f"(median coverage {c['coverage_median']:.2f}, TRTM's 0.44)")
     if result.get("table_fit"):
         f = result["table_fit"]
         lines.append(f"fitted table: {f['offset_error_mm']:.2f} mm and {f['tilt_error_deg']:.2f} deg from the recorded "
@@ -377,10 +430,5 @@ def format_table(result: dict[str, Any]) -> str:
         v = result["visibility"]
         lines.append(f"unoccluded mve_sym: {v['mve_sym_visible_cm']:.2f} cm on the {100 * v['visible_fraction']:.0f} % "
                      f"of vertices the camera sees, {v['mve_sym_hidden_cm']:.2f} cm on those under other layers")
-    if result.get("refined"):
-        r = result["refined"]
-        p2s = f", p2s {r['p2s_cm']:.2f} cm" if "p2s_cm" in r else ""
-        lines.append(f"refined to the depth: l1 {r['l1']:.4f} m, mve {r['mve_cm']:.2f} cm, "
-                     f"mve_sym {r['mve_sym_cm']:.2f} cm{p2s} ({1000 * r['seconds_per_sample']:.0f} ms a sample)")
     return "\n".join(lines)
 

@@ -22,7 +22,6 @@ from clothlift.core.plotting import draw_depth, draw_mesh, mesh_limits, save_fig
 from clothlift.core.storage import camera_of  # noqa: E402
 from estimator.evaluation.evaluate import LEVELS, load_split, occluded_inputs, open_for_data  # noqa: E402
 from estimator.evaluation.metrics import per_sample_mve  # noqa: E402
-from estimator.inference.state_estimator import predict_batched  # noqa: E402
 
 
 def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, out_dir: str | os.PathLike,
@@ -41,7 +40,7 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
     depth, truth = depth_all[pick], truth_all[pick]
     est = open_for_data(checkpoint, manifest, depth, data_dir)
     truth = est.in_labelling(truth)
-    pred = predict_batched(est.model, depth)
+    pred = est.model.meshes(depth)
     err = per_sample_mve(pred, truth) * 100
     n, k = est.grid_n, len(depth)
     paths = []
@@ -63,7 +62,7 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
             raise ValueError(f"{checkpoint} predicts {est.labels} vertex labels but {baseline} predicts "
                              f"{base.labels}: compare models trained with the same --canonical-labels setting")
         models = [(est.model.head.display_name, pred, "tab:blue"),
-                  (base.model.head.display_name, predict_batched(base.model, depth), "tab:red")]
+                  (base.model.head.display_name, base.model.meshes(depth), "tab:red")]
         fig = plt.figure(figsize=(9, 3 * k))
         for i in range(k):
             draw_depth(fig.add_subplot(k, 3, 3 * i + 1), depth[i], f"depth (sample {pick[i]})")
@@ -75,7 +74,7 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
         paths.append(save_figure(fig, out / "fig4_3_gat_vs_mlp.png"))
 
     if est.model.head.message_passing:
-        steps = predict_batched(est.model, depth[:1], all_steps=True)[:, 0]  # (L + 1, V, 3)
+        steps = est.model.meshes(depth[:1], all_steps=True)[:, 0]  # (L + 1, V, 3)
         shown = np.unique(np.linspace(0, len(steps) - 1, 8).round().astype(int))
         lim = mesh_limits(truth[0], *steps[shown])
         fig = plt.figure(figsize=(12, 6))
@@ -91,7 +90,7 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
     for r, fraction in enumerate(LEVELS):
         for j, shape in enumerate(("rect", "blob")):
             x, achieved = occluded_inputs(depth[:1], fraction, shape, est.fill_value, est.config.cloth_z0, seed, far)
-            p = predict_batched(est.model, x)[0]
+            p = est.model.meshes(x)[0]
             e = float(np.linalg.norm(p - truth[0], axis=-1).mean() * 100)
             draw_depth(fig.add_subplot(len(LEVELS), 4, 4 * r + 2 * j + 1), x[0],
                    f"{shape}, {achieved * 100:.0f}% of cloth occluded")

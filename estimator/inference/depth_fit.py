@@ -33,6 +33,14 @@ term. It does not change which vertex goes where (the labelling). The matrix is 
 banded (a row-major grid's edges join vertices at most ``grid_n + 1`` apart), so each solve is a banded
 Cholesky (`scipy.linalg.solveh_banded`, O(V grid_n^2)), and the nearest-point queries of the outline and
 coverage targets run on k-d trees (`scipy.spatial.cKDTree`).
+
+`refine_to_depth` is the slower alternative (``predict(fit=RefineConfig())``, about 30x the fast fit's time):
+gradient descent (Adam, batched over samples) on the same evidence as point-to-mesh terms, in metres squared:
+each observed cloth point lies on the mesh surface (``data``); no vertex lies in front of the surface its
+pixel sees, and a vertex over bare table is drawn to the nearest observed cloth point (``free_space``); every
+edge keeps its template length within ``edge_tolerance`` (``edge``); the vertices stay near the prediction
+(``prior``); no vertex is below the table. The same pixels are cloth, table, missing or occluders as for the
+fast fit; missing and occluded pixels are never read as points.
 """
 
 from __future__ import annotations
@@ -211,16 +219,11 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
     rng = np.random.default_rng(config.seed)
     out = np.empty_like(vertices)
     for k, (predicted, image) in enumerate(zip(vertices, depth, strict=True)):
-        mask, image = cloth_mask(image, camera, FLAT, config.above, config.noise_sigmas)
-        valid = image.ravel() > 0
-        if config.occluder_margin is not None:
-            blocked = occluder_mask(image, camera, FLAT, float(predicted[:, 2].max()) + radius, config.occluder_margin)
-            mask &= ~blocked
-            valid &= ~blocked.ravel()
+        mask, table, image = _observed(image, camera, float(predicted[:, 2].max()) + radius, config.above,
+                                       config.noise_sigmas, config.occluder_margin)
         world = camera.backproject(image).astype(np.float64)
         near = _near(world[:, :2], predicted[:, :2], config.reach)
         cloth = mask.ravel()
-        table = (valid & ~cloth).reshape(h, w)
         observed = world[cloth & near]
         if len(observed) == 0:
             out[k] = predicted
@@ -271,3 +274,120 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
             x[:, 2] = np.maximum(x[:, 2], radius)  # no vertex in the table
         out[k] = x
     return out.astype(np.float32)
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Weights and optimiser settings of `refine_to_depth` (lengths in metres)."""
+
+    steps: int = 150
+    """Adam steps."""
+    lr: float = 0.003
+    """Adam learning rate (about the largest step of a vertex, m)."""
+    points: int = 800
+    """Observed cloth points drawn (with replacement) from each image."""
+    free_space_weight: float = 1.0
+    """Weight of the free-space term."""
+    edge_weight: float = 10.0
+    """Weight of the edge-length term."""
+    edge_tolerance: float = 0.05
+    """Relative change of an edge's length beyond which the edge term acts."""
+    prior_weight: float = 0.001
+    """Weight of the distance to the prediction."""
+    above: float = 0.003
+    """A pixel whose point lies more than this over the table sees the cloth (or ``noise_sigmas`` times the table's
+    height noise where that is higher, as `DepthFitConfig`)."""
+    noise_sigmas: float = 4.0
+    """The cloth threshold in units of the table's height noise."""
+    occluder_margin: float | None = OCCLUDER_MARGIN
+    """As `DepthFitConfig.occluder_margin`."""
+    seed: int = 0
+    """Seed of the point draw (the result is repeatable)."""
+
+    def __post_init__(self) -> None:
+        if self.steps < 0 or self.points < 1 or self.lr <= 0 or not 0 <= self.edge_tolerance < 1:
+            raise ValueError("need steps >= 0, points >= 1, lr > 0 and 0 <= edge_tolerance < 1")
+
+
+def _observed(image: np.ndarray, camera: CameraModel, mesh_top: float, above: float, noise_sigmas: float,
+              occluder_margin: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What one depth image ``(H, W)`` (m; 0 or NaN: missing) shows: ``(cloth (H, W) bool, table (H, W) bool,
+    depth (H, W) float64 m as filtered)``; missing pixels and occluders (over ``mesh_top`` + ``occluder_margin``)
+    are neither cloth nor table."""
+    mask, image = cloth_mask(image, camera, FLAT, above, noise_sigmas)
+    valid = image > 0
+    if occluder_margin is not None:
+        blocked = occluder_mask(image, camera, FLAT, mesh_top, occluder_margin)
+        mask &= ~blocked
+        valid &= ~blocked
+    return mask, valid & ~mask, image
+
+
+def refine_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, template: TemplateGraph,
+                    config: RefineConfig | None = None) -> np.ndarray:
+    """Refine predicted meshes to their depth images by gradient descent (the module docstring).
+
+    Args:
+        vertices: ``(B, V, 3)`` predicted positions (m) in the frame of ``camera``'s pose, the table at z = 0.
+        depth: ``(B, H, W)`` the depth images (m; 0 or NaN: missing) they were predicted from.
+        camera: the camera of the depth, in the same frame.
+        template: the cloth's template graph; its ``z0`` is the cloth radius and its edges the rest lengths.
+        config: weights and optimiser settings.
+
+    Returns:
+        ``(B, V, 3)`` float32 refined positions (m).
+    """
+    import torch
+
+    config = config or RefineConfig()
+    vertices = np.asarray(vertices, dtype=np.float32)
+    depth = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
+    if vertices.ndim != 3 or depth.ndim != 3 or len(vertices) != len(depth):
+        raise ValueError(f"need vertices (B, V, 3) and depth (B, H, W) of the same B, got {vertices.shape} and "
+                         f"{depth.shape}")
+    radius = float(template.z0)
+    rng = np.random.default_rng(config.seed)
+    points, has_points, bare, surfaces = [], [], [], []
+    for mesh, image in zip(vertices, depth, strict=True):
+        cloth, table, image = _observed(image, camera, float(mesh[:, 2].max()) + radius, config.above,
+                                        config.noise_sigmas, config.occluder_margin)
+        world = camera.backproject(image).astype(np.float32)[cloth.ravel()]
+        has_points.append(len(world) > 0)
+        pick = rng.integers(0, max(len(world), 1), config.points)
+        points.append(world[pick] if len(world) else np.zeros((config.points, 3), np.float32))
+        bare.append(table)
+        surfaces.append(np.where(cloth, image, 0.0))  # 0: no surface seen there (no free-space term)
+    observed = torch.from_numpy(np.stack(points))                             # (B, P, 3)
+    outside_of = torch.from_numpy(np.stack(bare))                             # (B, H, W) bare-table pixels
+    seen = torch.from_numpy(np.stack(surfaces).astype(np.float32))            # (B, H, W) cloth depth, 0 elsewhere
+    weight = torch.tensor(has_points, dtype=torch.float32)                     # (B,)
+    projection = torch.tensor(camera.normalized_projection(), dtype=torch.float32)  # (3, 4), to [-1, 1]
+    size = torch.tensor([camera.width, camera.height], dtype=torch.float32)
+    senders, receivers = (torch.from_numpy(template.edges[k].astype(np.int64)) for k in range(2))
+    rest = torch.from_numpy(template.rest_lengths.astype(np.float32))
+    up = torch.tensor([0.0, 0.0, radius])
+    batch = torch.arange(len(depth))[:, None]
+    start = torch.from_numpy(vertices)
+    x = start.clone().requires_grad_(True)
+    optimiser = torch.optim.Adam([x], lr=config.lr)
+    with torch.enable_grad():
+        for _ in range(config.steps):
+            distance = torch.cdist(observed, x + up)                                # (B, P, V)
+            data = distance.min(-1).values.pow(2).mean(-1)                          # (B,)
+            hom = x @ projection[:, :3].T + projection[:, 3]                         # (B, V, 3)
+            z = hom[..., 2]                                                         # depth along the axis (m)
+            uv = ((hom[..., :2] / z.unsqueeze(-1) + 1) * size / 2).minimum(size - 1).clamp_min(0)
+            pixel = (batch, uv[..., 1].long(), uv[..., 0].long())                   # each vertex's pixel
+            surface, outside = seen[pixel], outside_of[pixel].float()               # (B, V) each
+            in_front = (surface > 0).float() * torch.relu(surface + radius - 0.002 - z).pow(2)
+            free = (in_front + outside * distance.min(1).values.pow(2)).mean(-1)
+            length = (x[:, senders] - x[:, receivers]).norm(dim=-1)
+            edge = torch.relu((length - rest).abs() - config.edge_tolerance * rest).pow(2).mean(-1)
+            prior = (x - start).pow(2).sum(-1).mean(-1)
+            below = torch.relu(radius - x[..., 2]).pow(2).mean(-1)
+            loss = (weight * data + config.free_space_weight * free + config.edge_weight * edge
+                    + config.prior_weight * prior + 10.0 * below).sum()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+    return x.detach().numpy().astype(np.float32)

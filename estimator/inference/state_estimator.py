@@ -15,9 +15,8 @@ import torch
 from clothlift.core.camera import FLAT_TABLE, CameraModel
 from clothlift.core.grid import canonical_labels
 from clothlift.core.table import TableFitError, camera_in_table_frame, fit_table_plane
-from estimator.inference.depth_fit import DepthFitConfig, fit_to_depth
+from estimator.inference.depth_fit import DepthFitConfig, RefineConfig, fit_to_depth, refine_to_depth
 from estimator.inference.depth_input import check_depth, fill_missing
-from estimator.inference.refine import RefineConfig, refine_to_depth
 from estimator.inference.sizes import size_factor
 from estimator.inference.symmetries import check_count, mean_of_turns, turned_projections
 from estimator.inference.tracking import Motion, carry
@@ -29,6 +28,9 @@ TableSpec = str | np.ndarray
 """The ``table=`` of `ClothStateEstimator.predict`: ``"nominal"``, ``"fit"`` or a plane ``(4,)`` / ``(B, 4)``."""
 TABLE_MODES = ("auto", "nominal", "fit")
 READ_TABLES = TABLE_MODES[1:]
+FitOption = bool | DepthFitConfig | RefineConfig
+"""The ``fit=`` of `ClothStateEstimator.predict`: True (the fast fit's defaults), its `DepthFitConfig`, a
+`RefineConfig` (the gradient-descent refinement) or False (the network's mesh alone)."""
 """The two tables an image is read on (``"auto"`` picks one of them): what evaluation compares."""
 
 KEEP_CARRIED_PCT = 5.0
@@ -56,22 +58,6 @@ class Track:
 
 DEFAULT_CHECKPOINT = Path(str(files("clothlift.assets") / "estimator_gat.safetensors"))
 """The shipped GAT checkpoint (the repository's ``assets/``, installed as ``clothlift.assets``)."""
-
-
-def predict_batched(model: EstimatorModel, depth: np.ndarray, batch_size: int = 64, device: str = "cpu",
-                    all_steps: bool = False, projections: np.ndarray | None = None) -> np.ndarray:
-    """Model predictions for ``(N, H, W)`` depth: ``(N, V, 3)`` (or ``(L + 1, N, V, 3)``) float32 metres.
-    Missing pixels (0, NaN, inf) are filled first, as `ClothStateEstimator.predict` fills them. ``projections``:
-    ``(N, 3, 4)`` each image's camera (framing ``"cloth"`` models); None: the training camera."""
-    model.eval()
-    outs = []
-    with torch.inference_mode():
-        for i in range(0, len(depth), batch_size):
-            x = fill_missing(torch.from_numpy(np.ascontiguousarray(depth[i:i + batch_size])).to(device))
-            seen = None if projections is None else torch.from_numpy(
-                np.ascontiguousarray(projections[i:i + batch_size], dtype=np.float32)).to(device)
-            outs.append(model(x, all_steps=all_steps, projection=seen))
-    return torch.cat(outs, dim=1 if all_steps else 0).cpu().numpy()
 
 
 def _is_nominal(table: TableSpec) -> bool:
@@ -259,9 +245,13 @@ class ClothStateEstimator:
                              "(camera=) to read it in the table's frame")
         return camera
 
+    def _auto_is_nominal(self, camera: CameraModel | None) -> bool:
+        """Whether ``table="auto"`` reads the nominal table without looking at the image."""
+        return self.config.framing != "cloth" or (camera or self.camera) is None
+
     def _auto_table(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None) -> TableSpec:
         """``table="auto"``: the fitted planes ``(B, 4)``, or ``"nominal"`` (see `predict`)."""
-        if self.config.framing != "cloth" or (camera or self.camera) is None:
+        if self._auto_is_nominal(camera):
             return "nominal"
         try:
             return self.table_planes(depth, camera, "fit")
@@ -276,8 +266,8 @@ class ClothStateEstimator:
         return [camera_in_table_frame(camera, plane) for plane in self.table_planes(depth, camera, table)]
 
     def predict(self, depth: np.ndarray | torch.Tensor, camera: CameraModel | None = None, *,
-                table: TableSpec = "auto", cloth_side: float | None = None,
-                fit: bool | DepthFitConfig = True, symmetries: int = 1) -> np.ndarray | torch.Tensor:
+                table: TableSpec = "auto", cloth_side: float | None = None, fit: FitOption = True,
+                symmetries: int = 1, batch_size: int = 64, all_steps: bool = False) -> np.ndarray | torch.Tensor:
         """Estimate the cloth's vertices.
 
         Args:
@@ -299,13 +289,19 @@ class ClothStateEstimator:
             cloth_side: the square cloth's side (m, `clothlift.core.grid.SIDE_RANGE`); None: the checkpoint's. A
                 cloth of another side is read as the checkpoint's in a world scaled by their ratio
                 (`estimator.inference.sizes`; framing ``"cloth"`` checkpoints only).
-            fit: move each mesh onto the surface the depth shows and inside its outline
-                (`estimator.inference.depth_fit.fit_to_depth`, about a network pass's time; True (the default),
-                its settings, or False for the network's mesh alone), with the camera the depth is read with (the
-                checkpoint's or ``camera``; none known: no fit).
+            fit: move each mesh onto the surface the depth shows and inside its outline, edges at their rest
+                length, pixels of occluders (an arm nearer the camera) and missing pixels left out
+                (`estimator.inference.depth_fit`), with the camera the depth is read with (the checkpoint's or
+                ``camera``; none known: no fit). True (the default) or a `DepthFitConfig`: the fast fit
+                (`fit_to_depth`, about a network pass's time); a `RefineConfig`: the slower gradient-descent
+                refinement (`refine_to_depth`, about a second an image); False: the network's mesh alone.
             symmetries: 1 (the default), or 4 or 8: average the predictions of the world turned by quarter turns
                 about the table's vertical axis (and mirrored), `estimator.inference.symmetries`; ``symmetries``
                 times the network's time, framing ``"cloth"`` checkpoints that know the camera only.
+            batch_size: images a network pass (a memory bound; the result does not depend on it).
+            all_steps: the network's mesh after its encoder and after each message-passing update instead,
+                ``(L + 1, B, V, 3)`` (heads with `estimator.network.heads.Head.message_passing`, the GAT; with
+                ``fit=False``, the training camera and the nominal table).
 
         Returns:
             ``(B, V, 3)`` float32 vertex positions in metres, row-major grid order (``B = 1`` for a single
@@ -320,6 +316,17 @@ class ClothStateEstimator:
             TableFitError: ``table="fit"`` where an image shows too little table (a `ValueError`): show more of
                 the table around the cloth, or pass ``table="nominal"`` or the plane.
         """
+        x, projection = self._as_batch(depth, camera)  # the input's checks come first
+        if all_steps:
+            return self._steps(x, camera, table, cloth_side, fit, symmetries, isinstance(depth, np.ndarray))
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if len(x) > batch_size:
+            parts = [self.predict(depth[i:i + batch_size], camera, table=table if isinstance(table, str) or
+                                  np.ndim(table) == 1 else np.asarray(table)[i:i + batch_size],
+                                  cloth_side=cloth_side, fit=fit, symmetries=symmetries, batch_size=batch_size)
+                     for i in range(0, len(x), batch_size)]
+            return np.concatenate(parts) if isinstance(depth, np.ndarray) else torch.cat(parts)  # type: ignore[arg-type]
         if isinstance(table, str) and table == "auto":
             table = self._auto_table(depth, camera)
         if cloth_side is not None and abs(float(cloth_side) - self.config.cloth_side) > 1e-6:
@@ -332,7 +339,6 @@ class ClothStateEstimator:
                 table = np.asarray(table, dtype=np.float64) * np.array([1.0, 1.0, 1.0, factor])
             out = self.predict(depth * factor, view.scaled(factor), table=table, fit=fit, symmetries=symmetries)
             return out / factor
-        x, projection = self._as_batch(depth, camera)
         cameras = None if _is_nominal(table) else self._cameras(depth, camera, table)
         with torch.inference_mode():
             if symmetries != 1:
@@ -346,17 +352,38 @@ class ClothStateEstimator:
         if fit is not False and view is not None:
             images = np.asarray(depth.detach().cpu() if isinstance(depth, torch.Tensor) else depth, dtype=np.float32)
             images = images[None] if images.ndim == 2 else images
-            config = fit if isinstance(fit, DepthFitConfig) else None
             meshes = out.cpu().numpy()
-            fitted = np.concatenate([fit_to_depth(meshes[i:i + 1], images[i:i + 1],
-                                                  view if cameras is None else cameras[i], self.model.template,
-                                                  config) for i in range(len(meshes))])
+            fitted = np.concatenate([self._fit(meshes[i:i + 1], images[i:i + 1],
+                                               view if cameras is None else cameras[i], fit)
+                                     for i in range(len(meshes))])
             out = torch.from_numpy(fitted).to(out.device)
         return out.cpu().numpy() if isinstance(depth, np.ndarray) else out
 
+    def _fit(self, meshes: np.ndarray, depth: np.ndarray, camera: CameraModel, fit: FitOption) -> np.ndarray:
+        """``meshes (B, V, 3)`` fitted to ``depth (B, H, W)`` (m) as ``fit`` says (`predict`)."""
+        if isinstance(fit, RefineConfig):
+            return refine_to_depth(meshes, depth, camera, self.model.template, fit)
+        config = fit if isinstance(fit, DepthFitConfig) else None
+        return fit_to_depth(meshes, depth, camera, self.model.template, config)
+
+    def _steps(self, x: torch.Tensor, camera: CameraModel | None, table: TableSpec, cloth_side: float | None,
+               fit: FitOption, symmetries: int, as_numpy: bool) -> np.ndarray | torch.Tensor:
+        """`predict` with ``all_steps``: ``(L + 1, B, V, 3)`` metres."""
+        if not self.model.head.message_passing:
+            raise ValueError(f"all_steps needs a head with message-passing updates (a GAT checkpoint); this one is "
+                             f"the {self.model.head.display_name}")
+        if fit is not False or camera is not None or symmetries != 1 or not (
+                table == "nominal" or (table == "auto" and self._auto_is_nominal(camera))) or (
+                cloth_side is not None and abs(float(cloth_side) - self.config.cloth_side) > 1e-6):
+            raise ValueError("all_steps gives the network's meshes as the training camera sees the nominal table: "
+                             "pass fit=False and table='nominal', without camera=, cloth_side= or symmetries=")
+        with torch.inference_mode():
+            out = self.model(x, all_steps=True)
+        return out.cpu().numpy() if as_numpy else out
+
     def track(self, depth: np.ndarray, previous: np.ndarray | None = None, motion: Motion | None = None,
               camera: CameraModel | None = None, *, cloth_side: float | None = None,
-              fit: bool | DepthFitConfig = True, keep_pct: float = KEEP_CARRIED_PCT) -> Track:
+              fit: FitOption = True, keep_pct: float = KEEP_CARRIED_PCT) -> Track:
         """Estimate the cloth after a pick-and-place from the estimate before it (`estimator.inference.tracking`).
 
         ``previous`` is carried through ``motion`` (`carry`) and fitted to ``depth`` (the seen vertices onto the
@@ -399,8 +426,7 @@ class ClothStateEstimator:
             raise ValueError(f"previous must be the ({len(image)}, 3) estimate before the motion, got {previous.shape}")
         carried = carry(previous, motion, self.model.template)
         if fit is not False:
-            carried = fit_to_depth(carried[None], depth[None], view, self.model.template,
-                                   fit if isinstance(fit, DepthFitConfig) else None)[0]
+            carried = self._fit(carried[None], depth[None], view, fit)[0]
         carried_pct = self._silhouette(carried, depth, view)
         if carried_pct <= image_pct + keep_pct:
             return Track(carried, "carried", carried_pct, image_pct)
@@ -437,43 +463,6 @@ class ClothStateEstimator:
         if camera is None:
             return None
         return torch.tensor(camera.normalized_projection(), dtype=torch.float32, device=self.device)
-
-    def predict_refined(self, depth: np.ndarray, config: RefineConfig | None = None, *,
-                        camera: CameraModel | None = None, table: TableSpec = "nominal") -> np.ndarray:
-        """`predict`, then fit each mesh to its depth image (`estimator.inference.refine.refine_to_depth`, with the
-        camera the depth was read with): ``(H, W)`` or ``(B, H, W)`` float32 metres -> ``(B, V, 3)`` float32
-        metres, in the frame `predict` gives for ``camera`` and ``table``. It moves the shipped GAT's meshes onto the
-        surface the camera sees, with little change to their vertex error, and is slow enough to be an offline
-        tool (``docs/results.md``, "Test-time refinement", measures both)."""
-        if camera is None and self.camera is None:
-            raise ValueError("this checkpoint records no training camera, which refinement needs to back-project "
-                             "the depth; use a checkpoint written by `clothlift train` on generated data, or pass "
-                             "camera=")
-        batch, projection = self._as_batch(depth, camera)
-        images = batch.cpu().numpy()
-        if _is_nominal(table):
-            with torch.inference_mode():
-                predicted = self.model(batch, projection=projection).cpu().numpy()
-            used = camera or self.camera
-            assert used is not None
-            return refine_to_depth(predicted, images, used, self.model.template, config)
-        out = []
-        for i, seen_by in enumerate(self._cameras(depth, camera, table)):
-            with torch.inference_mode():
-                predicted = self.model(batch[i:i + 1], projection=self._projection(seen_by)).cpu().numpy()
-            out.append(refine_to_depth(predicted, images[i:i + 1], seen_by, self.model.template, config))
-        return np.concatenate(out)
-
-    def predict_steps(self, depth: np.ndarray | torch.Tensor) -> np.ndarray:
-        """``(L + 1, B, V, 3)`` float32 metres: the mesh decoded after the encoder and each message-passing update
-        (checkpoints whose head has `estimator.network.heads.Head.message_passing`: the GAT)."""
-        if not self.model.head.message_passing:
-            raise ValueError(f"predict_steps needs a head with message-passing updates (a GAT checkpoint); this "
-                             f"one is the {self.model.head.display_name}")
-        x, _ = self._as_batch(depth)
-        with torch.inference_mode():
-            out = self.model(x, all_steps=True)
-        return out.cpu().numpy()
 
     def __repr__(self) -> str:
         c = self.config

@@ -10,6 +10,7 @@ window's centre is added back.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -129,6 +130,27 @@ class EstimatorModel(nn.Module):
         if return_attention:
             return out[0] + shift, out[1]
         return out + shift
+
+
+    def meshes(self, depth: np.ndarray, batch_size: int = 64, all_steps: bool = False,
+               projections: np.ndarray | None = None) -> np.ndarray:
+        """The network's meshes of ``(N, H, W)`` depth (m), in batches of ``batch_size`` on the model's device,
+        missing pixels (0, NaN, inf) filled first as `ClothStateEstimator.predict` fills them: ``(N, V, 3)`` (or
+        ``(L + 1, N, V, 3)`` with ``all_steps``) float32 metres. ``projections``: ``(N, 3, 4)`` each image's camera
+        (framing ``"cloth"``); None: the training camera. What training validates and evaluation scores; a
+        user's entry point is `ClothStateEstimator.predict` (input checks, table, fit)."""
+        from estimator.inference.depth_input import fill_missing
+
+        self.eval()
+        device = next(self.parameters()).device
+        outs = []
+        with torch.inference_mode():
+            for i in range(0, len(depth), batch_size):
+                x = fill_missing(torch.from_numpy(np.ascontiguousarray(depth[i:i + batch_size])).to(device))
+                seen = None if projections is None else torch.from_numpy(
+                    np.ascontiguousarray(projections[i:i + batch_size], dtype=np.float32)).to(device)
+                outs.append(self(x, all_steps=all_steps, projection=seen))
+        return torch.cat(outs, dim=1 if all_steps else 0).cpu().numpy()
 
 
 def build_model(config: ModelConfig) -> EstimatorModel:

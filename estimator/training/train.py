@@ -33,7 +33,6 @@ from estimator.dataset.occlusion import cutout, drop_pixels, occlude
 from estimator.dataset.rotation import check_rotatable, rotate_quarter_turns
 from estimator.evaluation.metrics import l1_loss, summary
 from estimator.inference.depth_input import fill_missing
-from estimator.inference.state_estimator import predict_batched
 from estimator.network.archs import ARCHS, DEFAULT_ARCH
 from estimator.network.checkpoint import AS_GENERATED, CANONICAL, load_checkpoint
 from estimator.network.config import ModelConfig, preset_config
@@ -329,7 +328,7 @@ def _validate(model: EstimatorModel, data: TrainSplit, device: str) -> dict[str,
     if not len(data):
         return {"l1": math.nan, "mve_cm": math.nan, "mve_sym_cm": math.nan}
     depth, vertices, projections = data.scaled(np.arange(len(data)), data.depth, data.vertices)
-    return summary(predict_batched(model, depth, device=device, projections=projections), vertices, surface=False)
+    return summary(model.meshes(depth, projections=projections), vertices, surface=False)
 
 
 def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], None] | None = None) -> Path:

@@ -211,7 +211,7 @@ def score(checkpoint: str, data: str | Path, table: str, depth_fit: bool = False
     """The clean figures of ``checkpoint`` on every sample of ``data`` read on ``table`` (after the fit to the
     depth with ``depth_fit``, averaged over ``symmetries`` turns of the world)."""
     result = evaluate(checkpoint, data, "all", levels=(0.0,), shapes=(), surface=False, table=table, missing=(),
-                      depth_fit=depth_fit, symmetries=symmetries)
+                      fit=depth_fit, symmetries=symmetries)
     row = {"n": result["num_samples"], "mve_sym_cm": result["mve_sym_cm"], "trtm_l1_cm": result["trtm_l1_cm"],
            "silhouette_pct": result.get("silhouette_pct"), "views": result["views"]}
     if "table_fit" in result:

@@ -2,7 +2,7 @@
 
 Each dataset is predicted as ``predict`` reads it by default (`estimator.evaluation.evaluate.predict_views`, the
 fitted table and the fit to the depth) and each sample's TRTM L1 (scaled to a 0.3 m cloth, cm) is binned by the
-true state's coverage (`cloth_env.envs.coverage.coverage_ratio`: the share of the flat cloth's area it covers; a
+true state's coverage (`clothlift.core.coverage.coverage_ratio`: the share of the flat cloth's area it covers; a
 heap covers little). The mean of each bin, and each further dataset's bins weighted by the first's sample counts:
 its error on states as crumpled as the first's. One JSON line per dataset, then one per reweighted dataset.
 
@@ -24,7 +24,7 @@ EDGES = (0.0, 0.3, 0.45, 0.6, 0.75, 1.01)
 
 def per_sample(est: Any, data: str) -> tuple[np.ndarray, np.ndarray]:
     """``(trtm_l1 (N,) cm, coverage (N,))`` of every sample of ``data`` for ``est`` (a `ClothStateEstimator`)."""
-    from cloth_env.envs.coverage import coverage_ratio
+    from clothlift.core.coverage import coverage_ratio
     from clothlift.core.storage import open_dataset
     from estimator.dataset.views import views_of
     from estimator.evaluation.evaluate import predict_views
@@ -35,7 +35,7 @@ def per_sample(est: Any, data: str) -> tuple[np.ndarray, np.ndarray]:
     samples = [dataset[i] for i in range(len(dataset))]
     depth = np.stack([s.depth for s in samples]).astype(np.float32)
     true = est.in_labelling(np.stack([s.vertices for s in samples]).astype(np.float32))
-    pred, _, _ = predict_views(est, depth, views, table="fit", depth_fit=True)
+    pred, _, _ = predict_views(est, depth, views, table="fit", fit=True)
     coverage = np.array([coverage_ratio(t, est.grid_n, float(side)) for t, side in zip(true, views.sides, strict=True)])
     return per_sample_trtm_l1(pred, true, views.sides) * 100, coverage
 

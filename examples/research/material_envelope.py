@@ -30,12 +30,12 @@ import numpy as np
 
 FIGURES = ("top_cm", "mean_z_cm", "coverage", "depth_curvature")
 """Shape figures of a settled sample: highest vertex and mean vertex height (cm), projected area over the flat
-cloth's (`cloth_env.envs.coverage`), mean |Laplacian| of the depth inside the cloth (1/m, x 1e3)."""
+cloth's (`clothlift.core.coverage`), mean |Laplacian| of the depth inside the cloth (1/m, x 1e3)."""
 
 
 def shape_figures(vertices: np.ndarray, depth: np.ndarray, side: float, grid_n: int, table_depth: float) -> dict:
     """The `FIGURES` of one sample: ``vertices (V, 3)`` m, ``depth (H, W)`` m."""
-    from cloth_env.envs.coverage import coverage_ratio
+    from clothlift.core.coverage import coverage_ratio
 
     inside = depth < table_depth - 0.002
     lap = np.abs(depth[:-2, 1:-1] + depth[2:, 1:-1] + depth[1:-1, :-2] + depth[1:-1, 2:] - 4 * depth[1:-1, 1:-1])

@@ -21,7 +21,6 @@ import numpy as np
 def main() -> None:
     from estimator.evaluation.evaluate import load_split, open_for_data
     from estimator.evaluation.metrics import mve_sym_cm
-    from estimator.inference.state_estimator import predict_batched
     from estimator.training.train import run_checkpoint
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -39,7 +38,7 @@ def main() -> None:
         truth = est.in_labelling(vertices)
         row = {"checkpoint": str(checkpoint), "split": args.split, "samples": len(depth)}
         for std in args.stds:
-            error = mve_sym_cm(predict_batched(est.model, depth + std * noise, 64, "cpu"), truth)
+            error = mve_sym_cm(est.model.meshes(depth + std * noise, 64), truth)
             row[f"mve_sym_cm_at_{std * 1000:g}mm"] = round(error, 3)
         print(json.dumps(row))
 

@@ -82,7 +82,6 @@ def label_offsets(pred: np.ndarray, vertices: np.ndarray, side: float) -> dict[s
 def main() -> None:
     from clothlift.core.camera import visible_vertices
     from estimator.evaluation.evaluate import load_split, open_for_data
-    from estimator.inference.state_estimator import predict_batched
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", required=True)
@@ -98,7 +97,7 @@ def main() -> None:
     sides: dict[str, dict] = {"directions": {"data": f"{args.data} [{args.split}], {len(depth)} samples",
                                              "visible_fraction": float(visible.mean())}, "offsets": {}}
     for name, checkpoint in zip(args.names, args.checkpoints, strict=True):
-        pred = predict_batched(open_for_data(checkpoint, manifest, depth, args.data).model, depth, 64, "cpu")
+        pred = open_for_data(checkpoint, manifest, depth, args.data).model.meshes(depth, 64)
         sides["directions"][name] = directions(pred, vertices, visible)
         sides["offsets"][name] = label_offsets(pred, vertices, side)
     out = Path(args.out)

@@ -13,8 +13,8 @@ import pytest
 
 import cloth_env  # noqa: F401  (registers the environments)
 from cloth_env.envs.cloth_fold import FOLD_LINES, fold_distance, fold_halves, line_direction
-from cloth_env.envs.coverage import coverage_ratio, flat_area
 from cloth_env.envs.start_states import EVAL_SETS, load_vertices
+from clothlift.core.coverage import coverage_ratio, flat_area
 
 TASKS = {"ClothFlatten-v0": ("pick_place", "picker"), "ClothFold-v0": ("dual_pick_place", "pick_place", "picker")}
 MODES = [(t, o, a) for t, modes in TASKS.items() for o in ("mesh_estimated", "mesh_true", "depth") for a in modes]

@@ -67,11 +67,20 @@ def test_figures_are_written(dataset_dir, tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
-def test_refined_predictions_are_scored_beside_the_raw_ones(dataset_dir, tmp_path):
-    from estimator.inference.refine import RefineConfig
+def test_the_fit_that_ran_is_recorded_and_the_refinement_is_one(dataset_dir, tmp_path):
+    from clothlift.core.storage import camera_of, open_dataset
+    from estimator.inference.depth_fit import RefineConfig
 
-    result = evaluate(checkpoint(tmp_path), dataset_dir, "test", levels=(0.0,), shapes=("rect",), max_samples=2,
-                      refine=RefineConfig(steps=5))
-    refined = result["refined"]
-    assert set(refined) >= {"l1", "mve_cm", "mve_sym_cm", "visibility", "seconds_per_sample"}
-    assert refined["mve_sym_cm"] != result["mve_sym_cm"] and "refined to the depth" in format_table(result)
+    run = {"levels": (0.0,), "shapes": (), "missing": (), "max_samples": 2, "surface": False}
+    assert evaluate(checkpoint(tmp_path), dataset_dir, "test", **run)["fit"]["method"] == "none"  # no camera known
+    torch.manual_seed(0)
+    model = build_model(preset_config("tiny", "gat", grid_n=5, image_height=32, image_width=32, cloth_z0=0.005,
+                                      depth_mean=0.99, depth_std=0.03))
+    camera = camera_of(open_dataset(dataset_dir).manifest)
+    ckpt = save_checkpoint(tmp_path / "with_camera", model, {"camera": camera.to_dict()})
+    plain = evaluate(ckpt, dataset_dir, "test", fit=False, **run)
+    refined = evaluate(ckpt, dataset_dir, "test", fit=RefineConfig(steps=5), **run)
+    assert plain["fit"] == {"method": "none", "config": None} and plain["depth_fit"] is False
+    assert refined["fit"]["method"] == "refine" and refined["fit"]["config"]["steps"] == 5 and refined["depth_fit"]
+    assert "fit refine" in format_table(refined) and "fit none" in format_table(plain)
+    assert evaluate(ckpt, dataset_dir, "test", **run)["fit"]["method"] == "fast"  # the default

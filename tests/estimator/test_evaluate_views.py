@@ -12,7 +12,7 @@ from clothlift.core.camera import FLAT_TABLE
 from clothlift.core.storage import open_dataset
 from estimator.evaluation.evaluate import Views, evaluate, load_views, predict_views, rig_frame, table_frames
 from estimator.evaluation.metrics import summary
-from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, ClothStateEstimator, predict_batched
+from estimator.inference.state_estimator import DEFAULT_CHECKPOINT, ClothStateEstimator
 
 STORE = Path(__file__).resolve().parents[2] / "assets" / "start_states" / "crumpled_eval"
 SAMPLES = 4
@@ -33,7 +33,7 @@ def views(tmp_path_factory):
 
 def run(data: str, table: str) -> dict:
     return evaluate(DEFAULT_CHECKPOINT, data, "all", levels=(0.0,), shapes=(), missing=(), surface=False,
-                    table=table, max_samples=SAMPLES)
+                    table=table, max_samples=SAMPLES, fit=False)
 
 
 def test_a_rig_view_read_on_its_fitted_table_scores_like_the_clean_view(views):
@@ -56,7 +56,7 @@ def test_views_of_the_training_camera_on_the_nominal_table_are_predicted_as_befo
     est = ClothStateEstimator.from_checkpoint(DEFAULT_CHECKPOINT)
     depth, vertices = open_dataset(clean).subset(slice(0, SAMPLES)).arrays()
     sides = np.full(SAMPLES, 0.5)
-    expected = summary(predict_batched(est.model, depth), vertices, False, sides)
+    expected = summary(est.model.meshes(depth), vertices, False, sides)
     result = run(clean, "nominal")
     assert result["views"] == {"own_camera": 0, "own_side": 0, "offset_table": 0}
     assert all(result[k] == expected[k] for k in expected)
@@ -70,7 +70,7 @@ def test_samples_of_another_side_are_read_at_their_side(views):
     pred, planes, failures = predict_views(est, depth, recorded)
     assert planes is None and failures == 0
     np.testing.assert_allclose(pred[:1], est.predict(depth[:1], table="nominal", cloth_side=0.3, fit=False), atol=1e-6)
-    np.testing.assert_allclose(pred[1:], predict_batched(est.model, depth[1:]), atol=1e-6)
+    np.testing.assert_allclose(pred[1:], est.model.meshes(depth[1:]), atol=1e-6)
 
 
 def test_rig_and_table_frames_are_inverse():

@@ -30,7 +30,7 @@ def test_predict_shapes_and_types(estimator):
     out = estimator.predict(torch.from_numpy(depth(2, 32, 40)))
     assert isinstance(out, torch.Tensor) and out.shape == (2, 25, 3)
     assert np.allclose(estimator.predict(depth(3, 32, 40)[:1]), many[:1], atol=1e-5)
-    assert estimator.predict_steps(depth(32, 40)).shape == (3 + 1, 1, 25, 3)
+    assert estimator.predict(depth(32, 40), all_steps=True, fit=False).shape == (3 + 1, 1, 25, 3)
 
 
 @pytest.mark.parametrize("bad,message", [
@@ -102,10 +102,27 @@ def test_default_loads_the_shipped_checkpoint_or_says_how_to_make_it():
             ClothStateEstimator.default()
 
 
-def test_predict_refined_needs_the_training_camera(estimator, tmp_path):
-    with pytest.raises(ValueError, match="camera"):
-        estimator.predict_refined(depth(32, 40))
+def test_the_refinement_is_an_option_of_predict_and_needs_the_camera(estimator):
+    from estimator.inference.depth_fit import RefineConfig
+
+    flat = np.full((2, 32, 40), 1.39, np.float32)
+    np.testing.assert_array_equal(estimator.predict(flat, fit=RefineConfig(steps=5)), estimator.predict(flat))
     camera = CameraModel(40, 32, 38.6, 38.6, 20.0, 16.0, (0.0, 0.0, 1.4)).to_dict()
     with_camera = ClothStateEstimator(estimator.model, {"training": {"camera": camera}})
-    refined = with_camera.predict_refined(np.full((2, 32, 40), 1.39, np.float32))
+    refined = with_camera.predict(flat, fit=RefineConfig(steps=5))
     assert refined.shape == (2, 25, 3) and refined.dtype == np.float32 and np.isfinite(refined).all()
+    assert not np.allclose(refined, with_camera.predict(flat, fit=False))
+
+
+def test_batches_and_steps_are_options_of_predict(estimator):
+    many = depth(5, 32, 40)
+    np.testing.assert_allclose(estimator.predict(many, batch_size=2), estimator.predict(many), atol=1e-6)
+    steps = estimator.predict(many[:2], all_steps=True, fit=False, table="nominal")
+    assert steps.shape == (3 + 1, 2, 25, 3)
+    np.testing.assert_allclose(steps[-1], estimator.predict(many[:2], fit=False), atol=1e-6)
+    with pytest.raises(ValueError, match="fit=False"):
+        estimator.predict(many[:2], all_steps=True, symmetries=4, fit=False)
+    with pytest.raises(ValueError, match="batch_size"):
+        estimator.predict(many, batch_size=0)
+    with pytest.raises(ValueError, match="float32"):  # the input's checks come before the table's
+        estimator.predict(many.astype(np.float64) * 1000, table="fit")

@@ -8,7 +8,7 @@ import pytest
 from clothlift.core.grid import TemplateGraph, canonical_labels, grid_symmetries
 from estimator.evaluation.evaluate import evaluate, load_split
 from estimator.evaluation.metrics import summary
-from estimator.inference.state_estimator import ClothStateEstimator, predict_batched
+from estimator.inference.state_estimator import ClothStateEstimator
 from estimator.training.train import TrainConfig, train
 
 
@@ -42,7 +42,7 @@ def test_a_model_trained_on_canonical_labels_is_evaluated_against_canonical_trut
     assert est.labels == "canonical"
     result = evaluate(weights, data, "test", levels=(0.0,), shapes=("rect",))
     depth, truth, _ = load_split(data, "test")
-    pred = predict_batched(est.model, depth)
+    pred = est.model.meshes(depth)
     canonical = summary(pred, canonical_labels(truth, est.model.template.vertices))
     assert result["labels"] == "canonical"
     assert result["mve_cm"] == pytest.approx(canonical["mve_cm"], rel=1e-5)

@@ -16,7 +16,7 @@ from clothlift.core.grid import TemplateGraph
 from clothlift.core.storage import build_manifest, open_dataset, shard_name, write_manifest, write_shard
 from clothlift.core.table import camera_in_table_frame
 from estimator.dataset.views import views_of
-from estimator.inference.state_estimator import ClothStateEstimator, predict_batched
+from estimator.inference.state_estimator import ClothStateEstimator
 from estimator.network.checkpoint import save_checkpoint
 from estimator.network.config import preset_config
 from estimator.network.model import build_model
@@ -77,7 +77,7 @@ def test_training_reads_each_view_as_predict_reads_it_on_its_table_and_side(rig_
     assert projections is not None and projections.shape == (COUNT, 3, 4)
     np.testing.assert_allclose(factors, [0.5 / SIDES[i % 3] for i in range(COUNT)], rtol=1e-6)
     depth, _ = data.arrays()
-    trained = predict_batched(est.model, depth * factors[:, None, None].astype(np.float32),
+    trained = est.model.meshes(depth * factors[:, None, None].astype(np.float32),
                               projections=projections) / factors[:, None, None]
     for i in range(COUNT):  # what predict gives with the sample's camera, true table and side
         sample = data[i]
