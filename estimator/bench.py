@@ -11,9 +11,9 @@ repeats after warm-up, the batch-1 calls of all models of a preset taking turns 
 ``{default}_over_{arch}_{preset}_batch1_latency_ratio`` for every other arch, e.g.
 ``gat_over_mlp_default_batch1_latency_ratio`` (a ratio from one run, comparable across CPUs). The shipped
 checkpoint's `ClothStateEstimator.predict` at batch 1 and one torch thread, without the fit to the depth, with
-it, as by default and as by default with the mean of eight turns of the world (`time_predict`):
-``predict_{plain,fit,default,symmetries8}_batch1_ms`` / ``_hz``, ``predict_fit_over_plain_batch1_latency_ratio``
-and ``predict_symmetries8_over_default_batch1_latency_ratio``.
+it, as by default, as by default with the mean of eight turns of the world and a tracking step (`time_predict`):
+``predict_{plain,fit,default,symmetries8,track}_batch1_ms`` / ``_hz``, ``predict_fit_over_plain_batch1_latency_ratio``,
+``predict_symmetries8_over_default_batch1_latency_ratio`` and ``predict_track_over_default_batch1_latency_ratio``.
 """
 
 from __future__ import annotations
@@ -101,19 +101,24 @@ def heap_depth(camera: Any, seed: int = 0) -> np.ndarray:
 def time_predict(repeats: int = 50) -> dict[str, float]:
     """Batch-1 ``ClothStateEstimator.predict`` of the shipped GAT on `heap_depth`, without the fit to the depth
     (``fit=False``, the nominal table), with it, as by default (the fitted table and the fit) and so with
-    ``symmetries=8``, the calls taking turns (one torch thread): ``predict_{plain,fit,default,symmetries8}_batch1_ms``
-    / ``_hz`` and the ratios ``predict_fit_over_plain`` and ``predict_symmetries8_over_default``
-    ``_batch1_latency_ratio``."""
+    ``symmetries=8``, and a `ClothStateEstimator.track` step (the heap's estimate carried 10 cm by one gripper and
+    fitted, beside the image's own estimate), the calls taking turns (one torch thread):
+    ``predict_{plain,fit,default,symmetries8,track}_batch1_ms`` / ``_hz`` and the ratios ``predict_fit_over_plain``,
+    ``predict_symmetries8_over_default`` and ``predict_track_over_default`` ``_batch1_latency_ratio``."""
     from estimator.inference.state_estimator import ClothStateEstimator
+    from estimator.inference.tracking import Motion
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         est = ClothStateEstimator.default()
         depth = heap_depth(est.camera)
+        previous = np.asarray(est.predict(depth, table="nominal"))[0]
+        motion = Motion(previous[:1, :2], previous[:1, :2] + np.array([[0.1, 0.0]]))
         calls = {"plain": lambda: est.predict(depth, table="nominal", fit=False),
                  "fit": lambda: est.predict(depth, table="nominal"), "default": lambda: est.predict(depth),
-                 "symmetries8": lambda: est.predict(depth, symmetries=8)}
+                 "symmetries8": lambda: est.predict(depth, symmetries=8),
+                 "track": lambda: est.track(depth, previous, motion)}
         for call in calls.values():
             call()
         times: dict[str, list[float]] = {name: [] for name in calls}
@@ -129,6 +134,8 @@ def time_predict(repeats: int = 50) -> dict[str, float]:
     out["predict_fit_over_plain_batch1_latency_ratio"] = out["predict_fit_batch1_ms"] / out["predict_plain_batch1_ms"]
     out["predict_symmetries8_over_default_batch1_latency_ratio"] = (out["predict_symmetries8_batch1_ms"]
                                                                     / out["predict_default_batch1_ms"])
+    out["predict_track_over_default_batch1_latency_ratio"] = (out["predict_track_batch1_ms"]
+                                                              / out["predict_default_batch1_ms"])
     return out
 
 

@@ -14,6 +14,7 @@ from typing import Any
 from clothlift.cli.common import HelpFormatter
 from estimator.inference.symmetries import COUNTS
 from estimator.network.archs import ARCHS, DEFAULT_ARCH
+from estimator.network.config import PRESETS
 
 
 def _override(text: str) -> tuple[str, Any]:
@@ -123,7 +124,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--model", dest="arch", choices=ARCHS, action=_DeprecatedName, new_name="--arch", default=None,
                    help="deprecated name of --arch, accepted for one release [default: --arch's]")
     p.add_argument("--out", required=True, help="run directory (checkpoints, metrics.csv, resume state)")
-    p.add_argument("--preset", choices=("default", "thesis", "tiny"), default="default", help="model preset")
+    p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="model preset")
     p.add_argument("--set", action="append", type=_override, metavar="KEY=VALUE",
                    help="override a model config field, e.g. --set encoder_width=16 (repeatable) "
                         "[default: the preset's config]")

@@ -30,7 +30,7 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
     """Write the figures for ``num_samples`` samples of a split chosen with ``seed``; return their paths.
 
     Fig. 4.3 needs ``baseline`` (an MLP checkpoint); Fig. 4.4 needs ``checkpoint``'s head to have message-passing
-    updates (`estimator.network.heads.Head.message_passing`: a GAT).
+    updates (`estimator.network.archs.HeadSpec.message_passing`: a GAT).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -49,7 +49,7 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
     for i in range(k):
         draw_depth(fig.add_subplot(k, 3, 3 * i + 1), depth[i], f"depth (sample {pick[i]})")
         draw_mesh(fig.add_subplot(k, 3, 3 * i + 2, projection="3d"), truth[i], pred[i], mesh_limits(truth[i], pred[i]),
-              f"{est.model.head.display_name} (wire) vs truth (grey): {err[i]:.2f} cm")
+              f"{est.model.spec.display_name} (wire) vs truth (grey): {err[i]:.2f} cm")
         ax = fig.add_subplot(k, 3, 3 * i + 3)
         im = ax.imshow(np.linalg.norm(pred[i] - truth[i], axis=-1).reshape(n, n) * 100, cmap="magma")
         ax.set_title("vertex error (cm), grid rows x cols", fontsize=8)
@@ -61,8 +61,8 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
         if base.labels != est.labels:
             raise ValueError(f"{checkpoint} predicts {est.labels} vertex labels but {baseline} predicts "
                              f"{base.labels}: compare models trained with the same --canonical-labels setting")
-        models = [(est.model.head.display_name, pred, "tab:blue"),
-                  (base.model.head.display_name, base.model.meshes(depth), "tab:red")]
+        models = [(est.model.spec.display_name, pred, "tab:blue"),
+                  (base.model.spec.display_name, base.model.meshes(depth), "tab:red")]
         fig = plt.figure(figsize=(9, 3 * k))
         for i in range(k):
             draw_depth(fig.add_subplot(k, 3, 3 * i + 1), depth[i], f"depth (sample {pick[i]})")
@@ -73,7 +73,7 @@ def write_figures(checkpoint: str | os.PathLike, data_dir: str | os.PathLike, ou
                       f"{name}: {e:.2f} cm", color)
         paths.append(save_figure(fig, out / "fig4_3_gat_vs_mlp.png"))
 
-    if est.model.head.message_passing:
+    if est.model.spec.message_passing:
         steps = est.model.meshes(depth[:1], all_steps=True)[:, 0]  # (L + 1, V, 3)
         shown = np.unique(np.linspace(0, len(steps) - 1, 8).round().astype(int))
         lim = mesh_limits(truth[0], *steps[shown])

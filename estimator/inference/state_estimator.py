@@ -300,7 +300,7 @@ class ClothStateEstimator:
                 times the network's time, framing ``"cloth"`` checkpoints that know the camera only.
             batch_size: images a network pass (a memory bound; the result does not depend on it).
             all_steps: the network's mesh after its encoder and after each message-passing update instead,
-                ``(L + 1, B, V, 3)`` (heads with `estimator.network.heads.Head.message_passing`, the GAT; with
+                ``(L + 1, B, V, 3)`` (heads with `estimator.network.archs.HeadSpec.message_passing`, the GAT; with
                 ``fit=False``, the training camera and the nominal table).
 
         Returns:
@@ -369,9 +369,9 @@ class ClothStateEstimator:
     def _steps(self, x: torch.Tensor, camera: CameraModel | None, table: TableSpec, cloth_side: float | None,
                fit: FitOption, symmetries: int, as_numpy: bool) -> np.ndarray | torch.Tensor:
         """`predict` with ``all_steps``: ``(L + 1, B, V, 3)`` metres."""
-        if not self.model.head.message_passing:
+        if not self.model.spec.message_passing:
             raise ValueError(f"all_steps needs a head with message-passing updates (a GAT checkpoint); this one is "
-                             f"the {self.model.head.display_name}")
+                             f"the {self.model.spec.display_name}")
         if fit is not False or camera is not None or symmetries != 1 or not (
                 table == "nominal" or (table == "auto" and self._auto_is_nominal(camera))) or (
                 cloth_side is not None and abs(float(cloth_side) - self.config.cloth_side) > 1e-6):

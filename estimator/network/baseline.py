@@ -29,7 +29,6 @@ class MLPHead(Head):
         features: ``(B, feature_dim)``; output: ``(B, V, 3)`` vertex positions in metres.
     """
 
-    display_name = "MLP"
     template: torch.Tensor
     """``(V, 3)`` template vertices, metres (a buffer)."""
 

@@ -13,8 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from clothlift.core.camera import DEFAULT_CAMERA
-from estimator.network.archs import ARCHS, DEFAULT_ARCH, head_class
-from estimator.network.encoder import RESNET_LAYOUTS
+from estimator.network.archs import ARCHS, DEFAULT_ARCH, HEADS, RESNET_LAYOUTS, head_spec
 
 FRAMINGS = ("camera", "cloth")
 
@@ -96,10 +95,10 @@ class ModelConfig:
         object.__setattr__(self, "mlp_hidden", tuple(int(w) for w in self.mlp_hidden))
         if not isinstance(self.pixel_features, int) or self.pixel_features < 0:
             raise bad("pixel_features", "must be a non-negative integer")
-        if self.pixel_features and not head_class(self.arch).node_features:
-            with_nodes = " or ".join(repr(arch) for arch in ARCHS if head_class(arch).node_features)
+        if self.pixel_features and not head_spec(self.arch).node_features:
+            with_nodes = " or ".join(repr(arch) for arch, spec in HEADS.items() if spec.node_features)
             raise bad("pixel_features", f"pixel-aligned node features need arch {with_nodes} (the "
-                      f"{head_class(self.arch).display_name} has no nodes)")
+                      f"{head_spec(self.arch).display_name} has no nodes)")
         if not isinstance(self.pixel_resample_every, int) or self.pixel_resample_every < 0:
             raise bad("pixel_resample_every", "must be a non-negative integer")
         if self.pixel_projection is not None:
@@ -177,7 +176,7 @@ def preset_config(preset: str = "default", arch: str = DEFAULT_ARCH, **overrides
     """The `ModelConfig` of a preset for an architecture, with optional field overrides.
 
     A head without nodes (the MLP) takes a preset's encoder and sizes but not its pixel-aligned node features
-    (`estimator.network.heads.Head.node_features`). A GAT with pixel features and no ``pixel_projection``
+    (`estimator.network.archs.HeadSpec.node_features`). A GAT with pixel features and no ``pixel_projection``
     override projects with the default scene camera (`clothlift.core.camera.DEFAULT_CAMERA`); training
     replaces it with the dataset's camera.
 
@@ -189,7 +188,7 @@ def preset_config(preset: str = "default", arch: str = DEFAULT_ARCH, **overrides
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; valid presets are {sorted(PRESETS)}")
     fields = dict(PRESETS[preset])
-    if not head_class(arch).node_features:
+    if not head_spec(arch).node_features:
         fields = {k: v for k, v in fields.items() if not k.startswith("pixel_")}
     fields.update(overrides)
     if (fields.get("pixel_features") or fields.get("framing") == "cloth") and fields.get("pixel_projection") is None:

@@ -13,8 +13,9 @@ from typing import cast
 import torch
 from torch import nn
 
+from estimator.network.archs import RESNET_LAYOUTS
+
 # blocks per stage and the block type of each supported depth
-RESNET_LAYOUTS = {18: ("basic", (2, 2, 2, 2)), 34: ("basic", (3, 4, 6, 3)), 50: ("bottleneck", (3, 4, 6, 3))}
 
 
 def _conv_bn(c_in: int, c_out: int, kernel: int, stride: int = 1) -> list[nn.Module]:

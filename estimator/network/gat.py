@@ -150,9 +150,6 @@ class TemplateGAT(Head):
         ``all_steps=True`` ``(L + 1, B, V, 3)``, the decoder applied to ``h^0 .. h^L``.
     """
 
-    display_name = "GAT"
-    node_features = True
-    message_passing = True
     template: torch.Tensor
     """``(V, 3)`` template vertices, metres (a buffer, like `senders`, `receivers` ``(E,)`` and `edge_geometry`
     ``(E, 4)``)."""

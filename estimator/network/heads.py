@@ -1,16 +1,16 @@
 """`Head`: what every estimator head is, the part of the network after the ResNet encoder.
 
 A head maps the global image feature ``f`` ``(B, F)`` (and, if it has nodes, pixel-aligned features sampled
-where its vertices project) to the mesh, ``(B, V, 3)`` metres. What differs between the architectures is said
-by the head class itself (`display_name`, `node_features`, `message_passing`, `from_config`), so the model,
-inference, figures and benchmark ask the head instead of testing its name. The heads are registered by name in
-`estimator.network.archs.HEADS`.
+where its vertices project) to the mesh, ``(B, V, 3)`` metres. What differs between the architectures is data:
+each is registered by name in `estimator.network.archs.HEADS` with its capabilities (`HeadSpec`: display name,
+node features, message passing), which the model (`EstimatorModel.spec`), inference, figures and benchmark read
+instead of testing its name; the class builds itself from a config (`from_config`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, ClassVar
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
@@ -27,14 +27,6 @@ class Head(nn.Module):
     """Base class of the heads: image feature ``(B, F)`` -> vertices ``(B, V, 3)`` metres, world frame (the
     window's with framing ``"cloth"``), row-major template order."""
 
-    display_name: ClassVar[str]
-    """How figures and messages name the architecture, e.g. ``"GAT"``."""
-    node_features: ClassVar[bool] = False
-    """Whether it takes pixel-aligned node features (`ModelConfig.pixel_features`, a `Sampler` in `forward`)."""
-    message_passing: ClassVar[bool] = False
-    """Whether it refines the mesh in message-passing updates, decoding after each (``all_steps``) with
-    attention weights (``return_attention``)."""
-
     @classmethod
     def from_config(cls, config: ModelConfig, template: TemplateGraph, feature_dim: int,
                     node_feature_dim: int = 0) -> Head:
@@ -45,5 +37,5 @@ class Head(nn.Module):
     def forward(self, features: torch.Tensor, sampler: Sampler | None = None, all_steps: bool = False,
                 return_attention: bool = False) -> torch.Tensor | tuple[torch.Tensor, list[torch.Tensor]]:
         """``(B, V, 3)`` metres from ``features`` ``(B, F)``; with ``all_steps`` ``(L + 1, B, V, 3)`` and with
-        ``return_attention`` also the ``L`` attention tensors ``(B, E)`` (`message_passing` heads only)."""
+        ``return_attention`` also the ``L`` attention tensors ``(B, E)`` (`HeadSpec.message_passing` heads only)."""
         raise NotImplementedError

@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from clothlift.core.grid import TemplateGraph
-from estimator.network.archs import head_class
+from estimator.network.archs import HeadSpec, head_class, head_spec
 from estimator.network.config import ModelConfig
 from estimator.network.encoder import ResNetEncoder
 from estimator.network.framing import ClothWindow
@@ -35,7 +35,7 @@ class EstimatorModel(nn.Module):
     Shapes:
         depth: ``(B, H, W)`` float32 metres, ``(H, W) = config.image_size``.
         output: ``(B, V, 3)`` float32 metres, world frame, row-major vertex order; ``(L + 1, B, V, 3)``
-        with ``all_steps=True`` (heads with `Head.message_passing`: the GAT).
+        with ``all_steps=True`` (heads with `HeadSpec.message_passing`: the GAT).
     """
 
     pixel_projection: torch.Tensor
@@ -50,6 +50,8 @@ class EstimatorModel(nn.Module):
         # (docs/experiments.md times both); the weights load into this layout from any checkpoint
         self.encoder.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         node_dim = PIXEL_STAGES * config.pixel_features + 1 if config.pixel_features else 0
+        self.spec: HeadSpec = head_spec(config.arch)
+        """What the head can do (`estimator.network.archs.HEADS`)."""
         self.head: Head = head_class(config.arch).from_config(config, self.template, self.encoder.feature_dim,
                                                               node_dim)
         self.pixel_proj = nn.ModuleList(nn.Conv2d(c, config.pixel_features, 1)

@@ -47,7 +47,10 @@ def env_files(tmp_path_factory) -> dict[str, Path]:
     with torch.no_grad():  # the untrained decoder outputs the flat template whatever the image: perturb it
         for p in model.parameters():
             p.add_(0.05 * torch.randn_like(p))
-    weights = save_checkpoint(root / "tiny", model, {"note": "untrained, perturbed, for tests"})
+    from cloth_env.sim.camera import camera_model
+
+    weights = save_checkpoint(root / "tiny", model, {"note": "untrained, perturbed, for tests",
+                                                     "camera": camera_model(SMALL_SCENE.camera).to_dict()})
     return {"start_states": root / "start_states.npy", "checkpoint": weights, "cache": root / "cache"}
 
 

@@ -14,7 +14,8 @@ import pytest
 import cloth_env  # noqa: F401  (registers ClothLift-v0)
 from cloth_env.envs.cloth_lift import ClothLiftEnv
 
-MODES = [(o, a) for o in ("mesh_estimated", "mesh_true", "depth") for a in ("pick_lift", "picker")]
+MODES = [(o, a) for o in ("mesh_estimated", "mesh_true", "depth") for a in ("pick_lift", "picker")] + [
+    ("mesh_tracked", "pick_lift")]
 
 
 def test_import_is_cheap_and_both_ids_make_the_env(small_kwargs):
@@ -116,4 +117,22 @@ def test_estimated_meshes_report_their_silhouette_error():
     env = gym.make("ClothFold-v0", start_states="eval", obs_mode="mesh_true")
     _, info = env.reset(seed=0, options={"start_index": 0})
     assert "estimate_silhouette_pct" not in info
+    env.close()
+
+
+def test_the_tracked_mode_carries_its_estimate_through_pick_and_place(small_kwargs):
+    from cloth_env.envs.cloth_fold import ClothFoldEnv
+
+    kwargs = {k: v for k, v in small_kwargs("mesh_tracked").items() if k != "action_mode"}
+    env = ClothFoldEnv(action_mode="pick_place", **kwargs)
+    obs, info = env.reset(seed=0)
+    assert info["estimate_source"] == "image" and np.isfinite(info["estimate_silhouette_pct"])
+    assert env.observation_space.contains(obs)
+    corner = env.layout.split(obs)["mesh"][0, :2] / env.action.workspace
+    obs, _, _, _, info = env.step(np.concatenate([corner, -corner]).astype(np.float32))
+    assert info["estimate_source"] in ("carried", "image") and env.observation_space.contains(obs)
+    assert env.action.motion is not None and env.action.motion[0].shape == (1, 2)
+    assert env.timings["estimate"] > 0
+    env.reset(seed=1)
+    assert env.action.motion is None  # a new episode starts from the image
     env.close()

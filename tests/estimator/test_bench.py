@@ -14,3 +14,5 @@ def test_bench_reports_the_real_time_key():
                                                                      / result["predict_plain_batch1_ms"])
     assert result["predict_symmetries8_over_default_batch1_latency_ratio"] == (
         result["predict_symmetries8_batch1_ms"] / result["predict_default_batch1_ms"])
+    assert result["predict_track_over_default_batch1_latency_ratio"] == (
+        result["predict_track_batch1_ms"] / result["predict_default_batch1_ms"])

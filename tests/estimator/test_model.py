@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from clothlift.core.camera import CameraModel
-from estimator.network.archs import ARCHS, head_class
+from estimator.network.archs import ARCHS, HEADS, head_class
 from estimator.network.config import PRESETS, ModelConfig, preset_config
 from estimator.network.heads import Head
 from estimator.network.model import build_model, count_parameters
@@ -48,14 +48,18 @@ def test_thesis_preset_is_the_thesis_model():
     assert build_model(c).encoder.feature_dim == 512
 
 
-def test_every_arch_name_has_its_head_and_reading_the_names_loads_no_torch():
-    code = "import sys, estimator.network.archs, clothlift.cli.train; assert 'torch' not in sys.modules"
+def test_every_arch_name_has_its_head_and_reading_the_names_and_configs_loads_no_torch():
+    code = ("import sys, estimator.network.archs, clothlift.cli.train\n"
+            "from estimator.network.config import preset_config\n"
+            "preset_config('default', 'gat'); preset_config('tiny', 'mlp')\n"
+            "assert 'torch' not in sys.modules")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
     for arch in ARCHS:
         head = head_class(arch)
-        assert issubclass(head, Head) and head.display_name == arch.upper()  # the figures' titles
-        assert type(build_model(tiny(arch=arch)).head) is head
-    assert [a for a in ARCHS if head_class(a).message_passing] == ["gat"]
+        model = build_model(tiny(arch=arch))
+        assert issubclass(head, Head) and model.spec.display_name == arch.upper()  # the figures' titles
+        assert type(model.head) is head and model.spec is HEADS[arch]
+    assert [a for a, spec in HEADS.items() if spec.message_passing] == ["gat"]
     with pytest.raises(ValueError, match="valid archs"):
         head_class("cnn")
 
