@@ -38,7 +38,7 @@ def test_write_camera_round_trips(tmp_path, capsys):
 
     assert main(["predict", "--write-camera", str(tmp_path / "camera.json")]) == 0
     camera = read_camera(tmp_path / "camera.json")
-    assert camera == ClothStateEstimator.default().camera and camera.same_view(DEFAULT_CAMERA) == []
+    assert camera == ClothStateEstimator.default().camera and camera.view_differences(DEFAULT_CAMERA) == []
     assert CameraModel.from_dict(json.loads((tmp_path / "camera.json").read_text())) == camera
 
 

@@ -237,7 +237,7 @@ def _predict(args: argparse.Namespace) -> int:
     if cloth is not None:  # clutter: off the cloth's region and above the table
         depth = np.where(~cloth & (heights > ABOVE), np.float32(0.0), depth)
     if args.table == "nominal":  # the training camera itself also suits a checkpoint of framing "camera"
-        same = est.camera is not None and not est.camera.same_view(camera)
+        same = est.camera is not None and not est.camera.view_differences(camera)
         vertices = np.asarray(est.predict(depth, None if same else camera, table="nominal",
                                           cloth_side=args.cloth_side, symmetries=args.symmetries))[0]
     else:

@@ -194,7 +194,7 @@ class CameraModel:
         size = np.array([self.width, self.height], dtype=np.float64)
         return bool(np.isfinite(uv).all() and (uv >= margin_px).all() and (uv <= size - margin_px).all())
 
-    def same_view(self, other: CameraModel, atol: float = 1e-6) -> list[str]:
+    def view_differences(self, other: CameraModel, atol: float = 1e-6) -> list[str]:
         """The fields in which ``other`` sees the scene differently (image size, intrinsics, pose); empty when
         the two give the same depth image."""
         names = ("width", "height", "fx", "fy", "cx", "cy", "position", "world_from_camera")

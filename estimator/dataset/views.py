@@ -51,7 +51,7 @@ class Views:
         """
         factors = np.array([1.0 if abs(float(s) - model_side) <= 1e-6 else size_factor(s, model_side)
                             for s in self.sides])
-        own = [c is not None and nominal is not None and bool(nominal.same_view(c)) for c in self.cameras]
+        own = [c is not None and nominal is not None and bool(nominal.view_differences(c)) for c in self.cameras]
         if not any(own) and bool(self.flat().all()) and bool((factors == 1.0).all()):
             return factors, None
         projections = np.empty((len(factors), 3, 4), dtype=np.float32)

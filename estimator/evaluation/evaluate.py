@@ -121,7 +121,7 @@ def table_frames(points: np.ndarray, planes: np.ndarray) -> np.ndarray:
 def own_camera(est: ClothStateEstimator, camera: CameraModel | None) -> CameraModel | None:
     """``camera`` where it sees the scene differently from the checkpoint's training camera, else None (also
     when either is None: the sample is read as the training camera sees it)."""
-    if camera is None or est.camera is None or not est.camera.same_view(camera):
+    if camera is None or est.camera is None or not est.camera.view_differences(camera):
         return None
     return camera
 

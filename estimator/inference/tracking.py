@@ -4,7 +4,8 @@ One image of a folded cloth cannot say which half lies where: the hidden half li
 one. The estimate before the fold and the commanded motion can. `carry` moves the previous mesh as a
 pick-and-place moves a cloth: the grippers pinch the top layer at their pick points, and the part of the
 cloth they hold turns over a hinge half-way between the grasped points and the place points (the
-perpendicular bisector of the carry), landing upside down on what stays. `ClothStateEstimator.track` then
+perpendicular bisector of the carry), landing upside down on what stays; a carry away from the cloth pulls it
+instead. `ClothStateEstimator.track` then
 fits the carried mesh to the new depth image (`estimator.inference.depth_fit`: the seen vertices move onto
 the surface, the hidden ones follow them and stay near their carried place) and keeps it unless the image's
 own estimate explains the image better (the track is lost).
@@ -19,6 +20,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from clothlift.core.grid import TemplateGraph
+
+PULLED_SHARE = 0.75
+"""A carry whose held part would be more than this share of the vertices pulls the cloth instead of folding it."""
 
 
 @dataclass(frozen=True)
@@ -71,7 +75,10 @@ def carry(vertices: np.ndarray, motion: Motion, template: TemplateGraph) -> np.n
     on ``a``'s side that the mesh connects to a grasped vertex without crossing the hinge (so a layer under the
     grasped one stays). It turns half a turn about a horizontal axis in the hinge plane, one cloth radius over
     the cloth's top: mirrored in (x, y), its height ``z`` becomes ``2 h - z`` (its layers' order reversed, the
-    lowest landing a cloth thickness over the top). A carry shorter than a millimetre moves nothing.
+    lowest landing a cloth thickness over the top). Where the held part would be more than `PULLED_SHARE` of the
+    cloth (a carry away from the cloth, not over it), the cloth is pulled instead: each vertex moves by ``b - a`` times
+    ``1 - r / side``, ``r`` its distance on the flat template from the nearest grasped vertex (0 beyond a side).
+    A carry shorter than a millimetre moves nothing.
     """
     x = np.asarray(vertices, dtype=np.float64)
     radius = float(template.z0)
@@ -89,6 +96,11 @@ def carry(vertices: np.ndarray, motion: Motion, template: TemplateGraph) -> np.n
     _, component = connected_components(graph, directed=False)
     held = side & np.isin(component, component[[g for g in grasped if side[g]]])
     out = x.copy()
+    if held.sum() > PULLED_SHARE * len(x):  # nearly all of the cloth before the hinge: pulled, not folded
+        rest = template.vertices[:, :2].astype(np.float64)
+        apart = np.linalg.norm(rest[:, None] - rest[grasped][None], axis=-1).min(axis=1)
+        out[:, :2] += np.clip(1 - apart / template.side, 0.0, 1.0)[:, None] * (b - a)[None]
+        return out.astype(np.float32)
     out[held, :2] -= 2 * offset[held, None] * normal[None]
     hinge = float(x[:, 2].max()) + radius
     out[held, 2] = 2 * hinge - x[held, 2]

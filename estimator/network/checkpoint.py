@@ -132,7 +132,7 @@ def check_camera(doc: dict[str, Any], camera: CameraModel | None, source: str = 
     trained = (doc.get("training") or {}).get("camera")
     if trained is None or camera is None:
         return
-    differs = CameraModel.from_dict(trained).same_view(camera)
+    differs = CameraModel.from_dict(trained).view_differences(camera)
     if differs:
         raise CheckpointError(f"{source} was trained on depth from another camera than {target} "
                               f"({', '.join(differs)}): retrain it on data from this camera, or set the "

@@ -38,6 +38,17 @@ def test_the_held_part_is_the_grasped_layer_and_a_short_carry_moves_nothing():
     np.testing.assert_array_equal(carry(flat, Motion(g[0, 4, None, :2], g[0, 4, None, :2] + 1e-4), TEMPLATE), flat)
 
 
+def test_a_carry_away_from_the_cloth_pulls_it_instead():
+    flat = TEMPLATE.vertices.copy()
+    g = grid(flat)
+    out = np.array([[-0.05, 0.0]])                           # 5 cm beyond row 0, away from the cloth
+    pulled = grid(carry(flat, Motion(g[0, 4, None, :2], g[0, 4, None, :2] + out), TEMPLATE))
+    np.testing.assert_allclose(pulled[0, 4, :2], g[0, 4, :2] + out[0], atol=1e-6)  # the grasp moves with it
+    np.testing.assert_array_equal(pulled[..., 2], g[..., 2])                       # nothing turns over
+    moved = np.linalg.norm(pulled[..., :2] - g[..., :2], axis=-1)
+    assert moved[8, 4] < moved[4, 4] < moved[0, 4] and moved[8, 0] < 0.005       # less the farther, on the cloth
+
+
 @pytest.mark.parametrize("picks,places,radius", [
     (np.zeros((3, 2)), np.zeros((3, 2)), 0.03), (np.zeros((1, 2)), np.zeros((2, 2)), 0.03),
     (np.zeros((1, 2)), np.full((1, 2), np.nan), 0.03), (np.zeros((1, 2)), np.zeros((1, 2)), 0.0)])
