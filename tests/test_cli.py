@@ -313,23 +313,30 @@ def test_every_option_with_a_value_states_its_default_in_the_help():
     assert "[default: all samples]" in _help_blocks(_subcommands()["stats"].format_help())["--split"]
 
 
-def test_train_help_defaults_are_train_configs():
-    """``train`` options default to None (TrainConfig's value applies); the "[default: X]" in their help is it."""
-    from estimator.training.train import TrainConfig
+def test_train_flags_are_train_configs_fields():
+    """Every `TrainConfig` field but data, out and model_overrides is a flag of its own name, whose default is the
+    field's and whose help is the field's docstring; parsed, the flags give the config back."""
+    import dataclasses
 
-    blocks = _help_blocks(_subcommands()["train"].format_help())
-    config = TrainConfig(data="d", out="o")
-    for option, field in [("--epochs", "epochs"), ("--batch-size", "batch_size"), ("--lr", "lr"),
-                          ("--lr-final", "lr_final"), ("--seed", "seed"), ("--cutout-prob", "cutout_prob"),
-                          ("--cutout-count", "cutout_count"), ("--cutout-size", "cutout_size"),
-                          ("--rotate-prob", "rotate_prob"), ("--depth-noise-std", "depth_noise_std"),
-                          ("--resample-loss-weight", "resample_loss_weight"), ("--device", "device"),
-                          ("--edge-loss-weight", "edge_loss_weight"),
-                          ("--keypoint-loss-weight", "keypoint_loss_weight"),
-                          ("--occluder-prob", "occluder_prob"), ("--missing-prob", "missing_prob")]:
-        value = getattr(config, field)
-        shown = " ".join(map(str, value)) if isinstance(value, tuple) else str(value)
-        assert f"[default: {shown}]" in blocks[option], (option, blocks[option], value)
+    from clothlift.cli.fields import field_docs
+    from clothlift.cli.train import TRAIN_FLAGS_SKIP
+    from estimator.training.config import TrainConfig
+
+    parser = _subcommands()["train"]
+    blocks = _help_blocks(parser.format_help())
+    for f in dataclasses.fields(TrainConfig):
+        if f.name not in TRAIN_FLAGS_SKIP:
+            block = blocks["--" + f.name.replace("_", "-")]
+            assert " ".join(field_docs(TrainConfig)[f.name].split()[:4]) in block, (f.name, block)
+    args = build_parser().parse_args(["train", "--data", "d", "--out", "o"])
+    from clothlift.cli.fields import fields_of
+
+    assert TrainConfig(data="d", out="o", **fields_of(args, args.config_fields)) == TrainConfig(data="d", out="o")
+    args = build_parser().parse_args(["train", "--data", "d", "--out", "o", "--cutout-size", "0.2", "0.4",
+                                      "--hold-out-bending", "1e-4:1e-3", "--max-samples", "8", "--no-progress"])
+    given = TrainConfig(data="d", out="o", **fields_of(args, args.config_fields))
+    assert (given.cutout_size, given.hold_out_bending, given.max_train_samples, given.progress) == (
+        (0.2, 0.4), (1e-4, 1e-3), 8, False)
 
 
 def test_train_takes_model_as_the_deprecated_name_of_arch(capsys):

@@ -12,9 +12,11 @@ from collections.abc import Sequence
 from typing import Any
 
 from clothlift.cli.common import HelpFormatter
+from clothlift.cli.fields import add_field_flags, fields_of
 from estimator.inference.symmetries import COUNTS
-from estimator.network.archs import ARCHS, DEFAULT_ARCH
+from estimator.network.archs import ARCHS
 from estimator.network.config import PRESETS
+from estimator.training.config import TrainConfig
 
 
 def _override(text: str) -> tuple[str, Any]:
@@ -41,27 +43,18 @@ class _DeprecatedName(argparse.Action):
         setattr(namespace, self.dest, values)
 
 
+TRAIN_FLAGS_SKIP = ("data", "out", "model_overrides")
+"""`TrainConfig` fields that `clothlift train` takes otherwise: ``--data``, ``--out``, ``--set``."""
+
+
 def _train(args: argparse.Namespace) -> int:
     from estimator.training.train import TrainConfig, train
 
     overrides = dict(args.set or [])
     if "mlp_hidden" in overrides:
         overrides["mlp_hidden"] = tuple(overrides["mlp_hidden"])
-    given = {"epochs": args.epochs, "batch_size": args.batch_size, "lr": args.lr, "lr_final": args.lr_final,
-             "seed": args.seed, "cutout_prob": args.cutout_prob, "cutout_count": args.cutout_count,
-             "rotate_prob": args.rotate_prob, "depth_noise_std": args.depth_noise_std,
-             "occluder_prob": args.occluder_prob, "missing_prob": args.missing_prob,
-             "resample_loss_weight": args.resample_loss_weight, "edge_loss_weight": args.edge_loss_weight,
-             "keypoint_loss_weight": args.keypoint_loss_weight,
-             "cutout_size": tuple(args.cutout_size) if args.cutout_size else None,
-             "max_train_samples": args.max_samples, "device": args.device, "threads": args.threads,
-             "sensor_prob": args.sensor_prob, "init_weights": args.init_weights,
-             "hold_out_bending": _bending_band(args.hold_out_bending) if args.hold_out_bending else None}
     data = args.data[0] if len(args.data) == 1 else tuple(args.data)
-    config = TrainConfig(data=data, out=args.out, arch=args.arch, preset=args.preset,
-                         model_overrides=overrides, bf16=args.bf16, canonical_labels=args.canonical_labels,
-                         symmetric_loss=args.symmetric_loss, resume=args.resume,
-                         progress=not args.no_progress, **{k: v for k, v in given.items() if v is not None})
+    config = TrainConfig(data=data, out=args.out, model_overrides=overrides, **fields_of(args, args.config_fields))
     path = train(config)
     print(path)
     return 0
@@ -72,9 +65,9 @@ def _bending_band(text: str) -> tuple[float, float]:
     try:
         low, high = (float(v) for v in text.split(":"))
     except ValueError as err:
-        raise ValueError(f"--hold-out-bending expects LOW:HIGH in N m, e.g. 2.5e-4:1e-3, got {text!r}") from err
+        raise argparse.ArgumentTypeError(f"expects LOW:HIGH in N m, e.g. 2.5e-4:1e-3, got {text!r}") from err
     if not 0 <= low <= high:
-        raise ValueError(f"--hold-out-bending expects 0 <= LOW <= HIGH, got {text!r}")
+        raise argparse.ArgumentTypeError(f"expects 0 <= LOW <= HIGH, got {text!r}")
     return low, high
 
 
@@ -119,67 +112,19 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--data", required=True, nargs="+", metavar="DIR",
                    help="dataset directory from `clothlift generate` or `clothlift render`, or several, trained on "
                         "together")
-    p.add_argument("--arch", choices=ARCHS, default=DEFAULT_ARCH,
-                   help="architecture of the head: the template-mesh GAT or the MLP baseline")
-    p.add_argument("--model", dest="arch", choices=ARCHS, action=_DeprecatedName, new_name="--arch", default=None,
-                   help="deprecated name of --arch, accepted for one release [default: --arch's]")
     p.add_argument("--out", required=True, help="run directory (checkpoints, metrics.csv, resume state)")
-    p.add_argument("--preset", choices=tuple(PRESETS), default="default", help="model preset")
     p.add_argument("--set", action="append", type=_override, metavar="KEY=VALUE",
                    help="override a model config field, e.g. --set encoder_width=16 (repeatable) "
                         "[default: the preset's config]")
-    # defaults of None fall back to TrainConfig's (the "[default: X]" in each help; tests/test_cli.py checks them)
-    p.add_argument("--epochs", type=int, help="passes over the train split [default: 20]")
-    p.add_argument("--batch-size", type=int, help="samples per Adam step [default: 8]")
-    p.add_argument("--lr", type=float, help="Adam learning rate before the drop [default: 0.0001]")
-    p.add_argument("--lr-final", type=float, help="learning rate for the last half of the epochs [default: 1e-05]")
-    p.add_argument("--seed", type=int, help="seed of weights, shuffles and cutout [default: 0]")
-    p.add_argument("--cutout-prob", type=float,
-                   help="per-image cutout probability, 0 disables cutout [default: 0.5]")
-    p.add_argument("--cutout-count", type=int, help="maximum cutout rectangles per image [default: 2]")
-    p.add_argument("--cutout-size", type=float, nargs=2, metavar=("MIN", "MAX"),
-                   help="cutout rectangle side range, fractions of the image side [default: 0.1 0.3]")
-    p.add_argument("--rotate-prob", type=float,
-                   help="probability of turning a training sample by random quarter turns about the camera axis "
-                        "[default: 0.0]")
-    p.add_argument("--depth-noise-std", type=float,
-                   help="largest per-image std of Gaussian depth noise on training images, metres; 0: off "
-                        "[default: 0.0]")
-    p.add_argument("--resample-loss-weight", type=float,
-                   help="pixel-resampling GAT: weight of the L1 loss of the meshes it re-samples at; 0: off "
-                        "[default: 0.0]")
-    p.add_argument("--occluder-prob", type=float,
-                   help="probability of an arm reaching in over a training image's cloth (a nearer occluder over "
-                        "5 to 30 %% of it) [default: 0.0]")
-    p.add_argument("--missing-prob", type=float,
-                   help="probability of a training image losing up to 5 %% of its pixels, half at depth edges "
-                        "[default: 0.0]")
-    p.add_argument("--sensor-prob", type=float,
-                   help="probability of a training image being seen by the default depth sensor first (noise "
-                        "growing with distance, 1 mm steps, lost and flying pixels at edges, holes) [default: 0.0]")
-    p.add_argument("--hold-out-bending", metavar="LOW:HIGH",
-                   help="leave out of training and validation the samples whose bending rigidity (N m) lies in "
-                        "LOW:HIGH, a band kept for testing [default: keep all]")
-    p.add_argument("--init-weights", metavar="CKPT",
-                   help="start from this checkpoint's architecture and weights (fine-tuning) [default: fresh "
-                        "weights]")
-    p.add_argument("--symmetric-loss", action="store_true",
-                   help="score each sample against the truth relabelled by the grid symmetry closest to the "
-                        "prediction (the square's corners cannot be told apart)")
-    p.add_argument("--edge-loss-weight", type=float,
-                   help="weight of the mean |edge length / rest - 1| of the prediction; 0: off [default: 0.0]")
-    p.add_argument("--keypoint-loss-weight", type=float,
-                   help="weight of the L1 of the corners, edge midpoints and centre (TRTM); 0: off [default: 0.0]")
-    p.add_argument("--max-samples", type=int, help="use only this many training samples [default: all]")
-    p.add_argument("--canonical-labels", action="store_true",
-                   help="relabel targets by the grid symmetry closest to the flat template (TRTM)")
-    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast: faster on CPUs with AMX or AVX512-BF16, "
-                   "slower on others (train warns)")
-    p.add_argument("--device", help="torch device, e.g. cpu or cuda [default: cpu]")
-    p.add_argument("--threads", type=int,
-                   help="torch CPU threads; 1 if another job shares a 2-core CPU [default: all cores]")
-    p.add_argument("--resume", action="store_true", help="continue the interrupted run in --out")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar or per-epoch lines")
+    names = add_field_flags(p, TrainConfig, skip=TRAIN_FLAGS_SKIP, custom={
+        "arch": {"choices": ARCHS},
+        "preset": {"choices": tuple(PRESETS)},
+        "hold_out_bending": {"type": _bending_band, "metavar": "LOW:HIGH"},
+        "max_train_samples": {"flags": ["--max-train-samples", "--max-samples"]},
+        "init_weights": {"metavar": "CKPT"}})
+    p.add_argument("--model", dest="arch", choices=ARCHS, action=_DeprecatedName, new_name="--arch", default=None,
+                   help="deprecated name of --arch, accepted for one release [default: --arch's]")
+    p.set_defaults(config_fields=names)
     p.set_defaults(func=_train)
 
     p = subparsers.add_parser("evaluate", help="l1 / mve / mve_sym / p2s of a checkpoint, clean and occluded",
