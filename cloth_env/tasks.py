@@ -45,8 +45,9 @@ class TaskSpec:
         eval_set: the shipped evaluation set ``start_states="eval"`` reads
             (`cloth_env.envs.start_states.EVAL_SETS`).
         bench_all_modes: ``clothlift bench env`` times every action mode in every observation mode; otherwise
-            (default) the default action mode on true meshes. ``bench_prefix`` starts their keys
+            (default) the default action mode in ``bench_obs_modes``. ``bench_prefix`` starts their keys
             (``"{bench_prefix}{action_mode}_{obs_mode}_steps_per_s"``; default ``"{name}_"``).
+        bench_obs_modes: the observation modes timed without ``bench_all_modes`` (the fold: also the tracked mesh).
         max_episode_steps: gymnasium's step limit (the horizon of step-wise action modes).
         depth_fit: whether ``mesh_estimated`` fits the estimate to the depth by default (the environments'
             ``depth_fit``): it helps the scripted flatten and hurts the scripted fold (`docs/results.md`).
@@ -62,6 +63,7 @@ class TaskSpec:
     eval_set: str = "crumpled"
     bench_all_modes: bool = False
     bench_prefix: str | None = None
+    bench_obs_modes: tuple[str, ...] = ("mesh_true",)
     max_episode_steps: int = 200
     depth_fit: bool = False
 
@@ -74,7 +76,7 @@ class TaskSpec:
         """The ``(action_mode, obs_mode)`` pairs ``clothlift bench env`` times (see ``bench_all_modes``)."""
         if self.bench_all_modes:
             return tuple((a, o) for a in self.action_modes for o in OBS_MODES)
-        return ((self.default_action_mode, "mesh_true"),)
+        return tuple((self.default_action_mode, o) for o in self.bench_obs_modes)
 
     @property
     def bench_key_prefix(self) -> str:
@@ -159,4 +161,4 @@ register_task(TaskSpec(
 register_task(TaskSpec(
     id="ClothFold-v0", entry_point="cloth_env.envs.cloth_fold:ClothFoldEnv", name="fold",
     action_modes=("dual_pick_place", "pick_place", "picker"), scripted_policy="cloth_env.envs.policies:FoldPolicy",
-    score="fold score", eval_set="flat"))
+    score="fold score", eval_set="flat", bench_obs_modes=("mesh_true", "mesh_tracked")))

@@ -26,7 +26,7 @@ from typing import Any, cast
 
 import numpy as np
 
-from cloth_env.envs.observations import OBS_MODES
+from cloth_env.envs.observations import OBS_MODES, observation_mode
 from cloth_env.tasks import TASKS, TaskSpec
 
 BENCH_STEPS = {"pick_lift": (3, 8), "picker": (20, 60)}
@@ -89,7 +89,7 @@ def bench_task(spec: TaskSpec, quick: bool = False, checkpoint: str | None = Non
     for action_mode, obs_mode in spec.bench_modes:
         steps = BENCH_STEPS.get(action_mode, (2, 6))[0 if quick else 1]
         kwargs: dict[str, Any] = {"start_pool_size": 4, **env_kwargs}
-        if obs_mode == "mesh_estimated":
+        if observation_mode(obs_mode, 1, (1, 1)).estimator:
             kwargs["checkpoint"] = checkpoint
         figures = bench_mode(action_mode, obs_mode, steps, env_id=spec.id, **kwargs)
         for key, value in figures.items():
@@ -172,15 +172,18 @@ def random_steps_check(steps: int = 1000, action_modes: tuple[str, ...] = TASKS[
     env_kwargs = {"start_pool_size": 8, **env_kwargs}
     with tempfile.TemporaryDirectory() as tmp:
         if small:
+            from cloth_env.sim.camera import camera_model
             from cloth_env.sim.config import CameraConfig, ClothConfig, SceneConfig
             from estimator.network.checkpoint import save_checkpoint
             from estimator.network.config import preset_config
             from estimator.network.model import build_model
 
-            env_kwargs["scene"] = SceneConfig(cloth=ClothConfig(grid_n=9), camera=CameraConfig(width=32, height=32))
+            camera = CameraConfig(width=32, height=32)
+            env_kwargs["scene"] = SceneConfig(cloth=ClothConfig(grid_n=9), camera=camera)
             env_kwargs["checkpoint"] = str(save_checkpoint(Path(tmp) / "tiny", build_model(preset_config(
-                "tiny", grid_n=9, image_height=32, image_width=32, cloth_z0=0.004))))
-        if "mesh_estimated" in obs_modes and "checkpoint" not in env_kwargs:
+                "tiny", grid_n=9, image_height=32, image_width=32, cloth_z0=0.004)),
+                {"camera": camera_model(camera).to_dict()}))
+        if any(observation_mode(m, 1, (1, 1)).estimator for m in obs_modes) and "checkpoint" not in env_kwargs:
             env_kwargs["checkpoint"] = _checkpoint(Path(tmp))[0]
         for action_mode in action_modes:
             for obs_mode in obs_modes:

@@ -28,10 +28,10 @@ TableSpec = str | np.ndarray
 """The ``table=`` of `ClothStateEstimator.predict`: ``"nominal"``, ``"fit"`` or a plane ``(4,)`` / ``(B, 4)``."""
 TABLE_MODES = ("auto", "nominal", "fit")
 READ_TABLES = TABLE_MODES[1:]
+"""The two tables an image is read on (``"auto"`` picks one of them): what evaluation compares."""
 FitOption = bool | DepthFitConfig | RefineConfig
 """The ``fit=`` of `ClothStateEstimator.predict`: True (the fast fit's defaults), its `DepthFitConfig`, a
 `RefineConfig` (the gradient-descent refinement) or False (the network's mesh alone)."""
-"""The two tables an image is read on (``"auto"`` picks one of them): what evaluation compares."""
 
 KEEP_CARRIED_PCT = 5.0
 """`ClothStateEstimator.track` keeps the carried mesh while its silhouette error is at most this many percentage

@@ -36,7 +36,10 @@ def main() -> None:
     env = gym.make(args.env, obs_mode=args.obs_mode, start_states=args.start)
     task = env.unwrapped
     policy = make_policy("scripted", env)
-    scores, successes, observed, single, sources = [], [], [], [], []
+    from estimator.inference.state_estimator import ClothStateEstimator
+
+    single = task.estimator.estimator if task.estimator is not None else ClothStateEstimator.default()
+    scores, successes, observed, alone_errors, sources = [], [], [], [], []
     started = time.perf_counter()
     for k in range(args.episodes):
         seed = args.seed + k
@@ -48,22 +51,21 @@ def main() -> None:
             done = terminated or truncated
             truth = task.sim.vertices()[None]
             mesh = task.layout.split(obs)["mesh"][None]
-            alone = task.estimator.estimator.predict(task.observed_depth(), table="nominal",
-                                                     cloth_side=task.sim.cloth.side)
+            alone = single.predict(task.observed_depth(), table="nominal", cloth_side=task.sim.cloth.side)
             episode["observed"].append(float(per_sample_mve_sym(mesh, truth)[0] * 100))
             episode["single_image"].append(float(per_sample_mve_sym(alone, truth)[0] * 100))
             episode["sources"].append(info.get("estimate_source", "image"))
         scores.append(float(info["score"]))
         successes.append(bool(info["is_success"]))
         observed += episode["observed"]
-        single += episode["single_image"]
+        alone_errors += episode["single_image"]
         sources += episode["sources"]
         print(json.dumps({"episode": k, "seed": seed, "score": scores[-1], "success": successes[-1], **episode}),
               flush=True)
     print(json.dumps({"env": args.env, "obs_mode": args.obs_mode, "start": args.start, "episodes": args.episodes,
                       "mean_final_score": float(np.mean(scores)), "success_rate": float(np.mean(successes)),
                       "step_mve_sym_cm": float(np.mean(observed)),
-                      "single_image_step_mve_sym_cm": float(np.mean(single)),
+                      "single_image_step_mve_sym_cm": float(np.mean(alone_errors)),
                       "steps": len(observed), "carried_share": float(np.mean([s == "carried" for s in sources])),
                       "seconds": time.perf_counter() - started}), flush=True)
 
