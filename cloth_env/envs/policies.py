@@ -10,6 +10,8 @@ A policy is a callable ``policy(obs) -> action`` for one environment (policies t
 - ``centre_estimated``: pick at the centre vertex (row n // 2, col n // 2) of the mesh in the observation:
   the estimated centre with ``obs_mode="mesh_estimated"`` (the true one with ``mesh_true``);
 - ``centre_true``: pick at the simulator's true centre vertex (privileged; the upper bound of the task);
+- ``learned``: the policy shipped for the task and the environment's observation mode (`learned_policy_path`,
+  made by ``clothlift train-policy``: imitation of the oracle, `cloth_env.envs.imitation`);
 - a path to a stable-baselines3 model ``.zip`` (SAC, PPO, TD3, A2C or DDPG): its deterministic action,
   on observations normalised by the ``VecNormalize`` statistics saved beside it (``vecnormalize.pkl``, as
   ``examples/train_sb3.py`` writes them) when that file exists.
@@ -28,7 +30,7 @@ import numpy as np
 
 from cloth_env.envs.observations import OBSERVATION_MODES
 
-POLICY_NAMES = ("random", "scripted", "centre_estimated", "centre_true")
+POLICY_NAMES = ("random", "scripted", "centre_estimated", "centre_true", "learned")
 Policy = Callable[[np.ndarray], np.ndarray]
 
 
@@ -316,6 +318,25 @@ def load_sb3_model(path: str | os.PathLike) -> Any:
     raise ValueError(f"{path}: cannot tell the SB3 algorithm from its policy class module {module!r}")
 
 
+def learned_policy_path(env: gym.Env) -> Path:
+    """The shipped learned policy of ``env``'s task and observation mode, ``clothlift.assets/policies/
+    {task}_{obs_mode}.zip``; FileNotFoundError naming the ones shipped and how to make one otherwise."""
+    from importlib.resources import files
+
+    unwrapped: Any = env.unwrapped
+    task = getattr(unwrapped, "task", None)
+    if task is None:
+        raise ValueError(f"no learned policy for {type(unwrapped).__name__}: it is not a registered task")
+    shipped = Path(str(files("clothlift.assets") / "policies"))
+    path = shipped / f"{task.name}_{unwrapped.obs_mode}.zip"
+    if not path.is_file():
+        have = sorted(p.stem for p in shipped.glob("*.zip")) if shipped.is_dir() else []
+        raise FileNotFoundError(f"no learned policy is shipped for {task.id} on {unwrapped.obs_mode} (shipped: "
+                                f"{', '.join(have) or 'none'}); make one with `clothlift train-policy --env {task.id} "
+                                f"--obs-mode {unwrapped.obs_mode}` and pass its model.zip as --policy")
+    return path
+
+
 def make_policy(spec: str, env: gym.Env, seed: int | None = None) -> Policy:
     """The policy named ``spec`` (see the module docstring) or the SB3 model at path ``spec``."""
     if spec == "random":
@@ -329,6 +350,11 @@ def make_policy(spec: str, env: gym.Env, seed: int | None = None) -> Policy:
         return EstimatedCentrePolicy(env)
     if spec == "centre_true":
         return TrueCentrePolicy(env)
+    if spec == "learned":
+        spec = str(learned_policy_path(env))
+    from cloth_env.envs.imitation import check_policy_file
+
+    check_policy_file(spec, env)
     model = load_sb3_model(spec)
     if model.observation_space.shape != env.observation_space.shape:
         raise ValueError(f"model {spec} takes observations of shape {model.observation_space.shape} but the "

@@ -10,7 +10,8 @@ import json
 
 from cloth_env.envs.observations import OBS_MODES
 from cloth_env.tasks import task_ids
-from clothlift.cli.common import json_object
+from clothlift.cli.common import HelpFormatter, json_object
+from clothlift.cli.fields import add_field_flags, fields_of
 
 BENCH_TARGETS = """\
 benchmarks of this machine (each result also records the machine it ran on):
@@ -59,12 +60,38 @@ def _demo(args: argparse.Namespace) -> int:
 def _rollout(args: argparse.Namespace) -> int:
     from cloth_env.envs.rollout import rollout
 
+    if args.obs_mode is None:  # a learned policy reads what it was trained on, everything else the true mesh
+        args.obs_mode = learned_obs_mode(args.env) if args.policy == "learned" else "mesh_true"
     summary = rollout(args.env, args.policy, args.obs_mode, args.episodes, args.seed, args.out, args.workers,
                       json.loads(args.env_kwargs) if args.env_kwargs else None, progress=not args.no_progress)
     print(json.dumps(summary, indent=1) if args.json else
           f"{args.env} {args.policy} on {args.obs_mode}: {summary['episodes']} episodes, success rate "
           f"{summary['success_rate']:.2f}, mean return {summary['mean_return']:.3f}, mean final score "
           f"{summary['mean_final_score']:.3f}")
+    return 0
+
+
+def learned_obs_mode(env_id: str) -> str:
+    """The observation mode of the learned policy shipped for ``env_id`` (`cloth_env.envs.policies.
+    learned_policy_path`); FileNotFoundError when none is shipped."""
+    from importlib.resources import files
+    from pathlib import Path
+
+    from cloth_env.tasks import task_spec
+
+    name = task_spec(env_id).name
+    shipped = sorted(Path(str(files("clothlift.assets") / "policies")).glob(f"{name}_*.json"))
+    if not shipped:
+        raise FileNotFoundError(f"no learned policy is shipped for {env_id}; make one with `clothlift train-policy "
+                                f"--env {env_id}` and pass its model.zip as --policy")
+    return str(json.loads(shipped[0].read_text())["obs_mode"])
+
+
+def _train_policy(args: argparse.Namespace) -> int:
+    from cloth_env.envs.imitation import ImitationConfig, train_policy
+
+    result = train_policy(ImitationConfig(**fields_of(args, args.config_fields)), progress=not args.no_progress)
+    print(json.dumps(result, indent=1) if args.json else result["model"])
     return 0
 
 
@@ -115,9 +142,10 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
                                               "rate, mean return and mean final score")
     p.add_argument("--env", default="ClothFlatten-v0", choices=task_ids(), help="registered task id")
     p.add_argument("--policy", default="scripted",
-                   help="random | scripted (the task's, on the observed mesh) | PATH of a stable-baselines3 model .zip")
-    p.add_argument("--obs-mode", choices=OBS_MODES, default="mesh_true",
-                   help="observation mode")
+                   help="random | scripted (the task's, on the observed mesh) | learned (the one shipped for the task, "
+                        "clothlift train-policy) | PATH of a stable-baselines3 model .zip")
+    p.add_argument("--obs-mode", choices=OBS_MODES, default=None,
+                   help="observation mode [default: mesh_true; with --policy learned, the one it was trained on]")
     p.add_argument("--episodes", type=int, default=50,
                    help="episodes (episode k: start state k of the set, seed S + k)")
     p.add_argument("--seed", type=int, default=0, help="seed of episode 0")
@@ -128,6 +156,19 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_rollout)
+
+    from cloth_env.envs.imitation import LEARNED_OBS_MODES, METHODS, ImitationConfig
+
+    p = sub.add_parser("train-policy", help="imitate a task's oracle on estimated meshes: demonstrations, behaviour "
+                                            "cloning and DAgger rounds into an SB3 model (resumable)",
+                       formatter_class=HelpFormatter)
+    names = add_field_flags(p, ImitationConfig, custom={
+        "env": {"choices": task_ids()}, "obs_mode": {"choices": LEARNED_OBS_MODES}, "method": {"choices": METHODS},
+        "net_arch": {"type": int, "nargs": "+"}, "env_kwargs": {"type": lambda t: json.loads(json_object(t)),
+                                                                "metavar": "JSON"}})
+    p.add_argument("--json", action="store_true", help="print the last round's figures as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar or per-round lines")
+    p.set_defaults(func=_train_policy, config_fields=names)
 
     p = sub.add_parser("calibrate", help="ClothLift-v0's height cap: the share of start states one grasp of the "
                                          "centre (or a corner) lifts whole, one JSON line a cap")
