@@ -49,8 +49,6 @@ class TaskSpec:
             (``"{bench_prefix}{action_mode}_{obs_mode}_steps_per_s"``; default ``"{name}_"``).
         bench_obs_modes: the observation modes timed without ``bench_all_modes`` (the fold: also the tracked mesh).
         max_episode_steps: gymnasium's step limit (the horizon of step-wise action modes).
-        depth_fit: whether ``mesh_estimated`` fits the estimate to the depth by default (the environments'
-            ``depth_fit``): it helps the scripted flatten and hurts the scripted fold (`docs/results.md`).
     """
 
     id: str
@@ -65,7 +63,6 @@ class TaskSpec:
     bench_prefix: str | None = None
     bench_obs_modes: tuple[str, ...] = ("mesh_true",)
     max_episode_steps: int = 200
-    depth_fit: bool = False
 
     @property
     def default_action_mode(self) -> str:
@@ -157,7 +154,7 @@ register_task(TaskSpec(
 register_task(TaskSpec(
     id="ClothFlatten-v0", entry_point="cloth_env.envs.cloth_flatten:ClothFlattenEnv", name="flatten",
     action_modes=("pick_place", "picker"), scripted_policy="cloth_env.envs.policies:FlattenPolicy",
-    score="coverage", depth_fit=True))
+    score="coverage"))
 register_task(TaskSpec(
     id="ClothFold-v0", entry_point="cloth_env.envs.cloth_fold:ClothFoldEnv", name="fold",
     action_modes=("dual_pick_place", "pick_place", "picker"), scripted_policy="cloth_env.envs.policies:FoldPolicy",

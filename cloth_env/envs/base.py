@@ -95,9 +95,9 @@ class ClothEnv(gym.Env):
     | ``render_width``    | int             | 256               | ``render()`` image width (pixels)                  |
     | ``render_height``   | int             | 256               | ``render()`` image height (pixels)                 |
     | ``torch_threads``   | int or None     | 1                 | torch threads of the estimator (process-wide)      |
-    | ``depth_fit``       | bool or None    | the task's        | ``mesh_estimated``: fit the estimate to the depth  |
-    |                     |                 |                   | (`estimator.inference.depth_fit`); None: the       |
-    |                     |                 |                   | task's (`TaskSpec.depth_fit`: flatten only)        |
+    | ``depth_fit``       | bool            | True              | ``mesh_estimated``: fit the estimate to the depth  |
+    |                     |                 |                   | as ``predict`` does (`estimator.inference.         |
+    |                     |                 |                   | depth_fit`); False: the network's mesh alone       |
     | ``depth_model``     | str, float,     | None              | the depth sensor (`clothlift.core.sensor`): None,  |
     |                     | dict or None    |                   | "sensor" (noise growing with distance, 1 mm steps, |
     |                     |                 |                   | lost and flying pixels at edges, holes), a dict of |
@@ -133,7 +133,7 @@ class ClothEnv(gym.Env):
                  render_width: int = 256, render_height: int = 256, torch_threads: int | None = 1,
                  depth_noise_std: float = 0.0, material: MaterialOption = None, cloth_side: SideOption = None,
                  depth_model: str | float | dict[str, Any] | DepthModel | None = None,
-                 depth_fit: bool | None = None):
+                 depth_fit: bool = True):
         self.task = type(self).task_spec()
         """The registered task of this class (`cloth_env.tasks.TaskSpec`), or None for an unregistered one."""
         obs_mode = obs_mode or (self.task.obs_mode if self.task else DEFAULT_OBS_MODE)
@@ -173,8 +173,7 @@ class ClothEnv(gym.Env):
             for side in sides or (cloth.side,):  # a checkpoint must know every side the episodes may draw
                 self.estimator = EstimatorAdapter(checkpoint, cloth.grid_n, (cam.height, cam.width), side,
                                                   torch_threads, camera_model(cam),
-                                                  fit=bool(self.task.depth_fit if depth_fit is None and self.task
-                                                           else depth_fit))
+                                                  fit=bool(depth_fit))
         generator = replace(start_generator or GeneratorConfig(), scene=self.scene, materials=materials,
                             cloth_sides=sides)
         if isinstance(start_states, str) and start_states == "eval":

@@ -29,7 +29,7 @@ class EstimatorAdapter:
             torch's setting. One thread per environment process is fastest on a shared CPU.
         camera: the environment's `clothlift.core.camera.CameraModel`, checked against the
             camera the checkpoint was trained with (when it records one).
-        fit: fit each estimate to its depth image (`estimator.inference.depth_fit`).
+        fit: fit each estimate to its depth image (`estimator.inference.depth_fit`), as `predict` does by default.
 
     Raises:
         FileNotFoundError: the default checkpoint is not shipped yet.
@@ -38,7 +38,7 @@ class EstimatorAdapter:
 
     def __init__(self, checkpoint: str | os.PathLike | None, grid_n: int, image_size: tuple[int, int],
                  cloth_side: float, torch_threads: int | None = 1, camera: CameraModel | None = None,
-                 fit: bool = False):
+                 fit: bool = True):
         from estimator.inference.state_estimator import DEFAULT_CHECKPOINT
         from estimator.network.checkpoint import check_fits, checkpoint_paths, read_checkpoint_config
 
@@ -90,7 +90,7 @@ class EstimatorAdapter:
         `estimator.inference.state_estimator.Track`."""
         side = self.cloth_side if cloth_side is None else cloth_side
         depth = np.ascontiguousarray(depth, dtype=np.float32)
-        return self.estimator.track(depth, previous, motion, cloth_side=side, fit=True)
+        return self.estimator.track(depth, previous, motion, cloth_side=side, fit=self.fit)
 
     def __repr__(self) -> str:
         return f"EstimatorAdapter({self.weights}, loaded={self._estimator is not None})"

@@ -73,3 +73,17 @@ def test_bad_settings_and_a_missing_learned_policy_are_one_clear_error(lift_kwar
     with pytest.raises(FileNotFoundError, match="clothlift train-policy --env ClothFold-v0"):
         make_policy("learned", env)
     env.close()
+
+
+def test_the_shipped_learned_lift_policy_loads_by_name_on_its_observation_mode():
+    from cloth_env.envs.policies import make_policy
+    from clothlift.cli.tasks import learned_obs_mode
+
+    assert learned_obs_mode("ClothLift-v0") == "mesh_estimated"
+    env = gym.make("ClothLift-v0", obs_mode="mesh_estimated", start_states="eval")
+    obs, _ = env.reset(seed=0, options={"start_index": 0})
+    action = make_policy("learned", env)(obs)
+    assert action.shape == env.action_space.shape and env.action_space.contains(action.astype(np.float32))
+    env.close()
+    with pytest.raises(FileNotFoundError, match="no learned policy is shipped for ClothLift-v0 on mesh_true"):
+        make_policy("learned", gym.make("ClothLift-v0", obs_mode="mesh_true", start_states="eval"))
