@@ -205,11 +205,7 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
         ``(B, V, 3)`` float32 fitted positions (m).
     """
     config = config or DepthFitConfig()
-    vertices = np.asarray(vertices, dtype=np.float64)
-    depth = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
-    if vertices.ndim != 3 or depth.ndim != 3 or len(vertices) != len(depth):
-        raise ValueError(f"need vertices (B, V, 3) and depth (B, H, W) of the same B, got {vertices.shape} and "
-                         f"{depth.shape}")
+    vertices, depth = _checked(vertices, depth, np.float64)
     radius = float(template.z0)
     laplacian = _laplacian(template)
     senders, receivers, rest = _undirected_edges(template)
@@ -309,6 +305,17 @@ class RefineConfig:
             raise ValueError("need steps >= 0, points >= 1, lr > 0 and 0 <= edge_tolerance < 1")
 
 
+def _checked(vertices: np.ndarray, depth: np.ndarray, dtype: type) -> tuple[np.ndarray, np.ndarray]:
+    """``vertices (B, V, 3)`` as ``dtype`` and ``depth (B, H, W)`` float64 with NaN as 0 (missing); ValueError
+    unless both are batches of the same size."""
+    vertices = np.asarray(vertices, dtype=dtype)
+    depth = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
+    if vertices.ndim != 3 or depth.ndim != 3 or len(vertices) != len(depth):
+        raise ValueError(f"need vertices (B, V, 3) and depth (B, H, W) of the same B, got {vertices.shape} and "
+                         f"{depth.shape}")
+    return vertices, depth
+
+
 def _observed(image: np.ndarray, camera: CameraModel, mesh_top: float, above: float, noise_sigmas: float,
               occluder_margin: float | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """What one depth image ``(H, W)`` (m; 0 or NaN: missing) shows: ``(cloth (H, W) bool, table (H, W) bool,
@@ -340,11 +347,7 @@ def refine_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel
     import torch
 
     config = config or RefineConfig()
-    vertices = np.asarray(vertices, dtype=np.float32)
-    depth = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0)
-    if vertices.ndim != 3 or depth.ndim != 3 or len(vertices) != len(depth):
-        raise ValueError(f"need vertices (B, V, 3) and depth (B, H, W) of the same B, got {vertices.shape} and "
-                         f"{depth.shape}")
+    vertices, depth = _checked(vertices, depth, np.float32)
     radius = float(template.z0)
     rng = np.random.default_rng(config.seed)
     points, has_points, bare, surfaces = [], [], [], []
