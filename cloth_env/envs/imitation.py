@@ -10,10 +10,10 @@ only what a robot would have (``mesh_estimated`` or ``mesh_tracked``).
 records the oracle's action for every state visited (Ross et al. 2011). After each round the learner, the actor of
 an SB3 TD3 model (deterministic, ``Box(-1, 1)`` actions), is fitted to all the labels so far by mean squared error
 (behaviour cloning), saved as an SB3 ``model.zip`` (``TD3.load`` reads it) with ``model.json`` beside it
-(`info_path`: the task, observation mode and action mode it was made for, which `check_policy_file` holds a user's
-environment to), and evaluated on the task's evaluation set. A round's labels are saved as it ends
-(``round_K.npz``), so an interrupted run resumes at the round it was in. ``curve.csv`` and ``curve.png`` hold the
-learning curve.
+(`cloth_env.envs.policies.info_path`: the task, observation mode and action mode it was made for, which
+`cloth_env.envs.policies.check_policy_file` holds a user's environment to), and evaluated on the task's evaluation
+set. A round's labels are saved as it ends (``round_K.npz``), so an interrupted run resumes at the round it was in.
+``curve.csv`` and ``curve.png`` hold the learning curve.
 """
 
 from __future__ import annotations
@@ -28,11 +28,6 @@ import numpy as np
 
 METHODS = ("bc", "dagger")
 """Imitation methods: behaviour cloning on the demonstrations alone, or DAgger rounds after them."""
-def info_path(model: str | os.PathLike) -> Path:
-    """The file beside a policy's ``NAME.zip``, ``NAME.json``, that names the task, observation and action mode it
-    was made for."""
-    return Path(model).with_suffix(".json")
-
 LEARNED_OBS_MODES = ("mesh_estimated", "mesh_tracked")
 """The observation modes a learner reads (a robot's: the oracle reads the true mesh)."""
 
@@ -64,7 +59,9 @@ class ImitationConfig:
     lr: float = 1e-3
     """Adam learning rate of the cloning."""
     net_arch: tuple[int, ...] = (64, 64)
-    """Hidden widths of the actor (and of TD3's critics, which cloning leaves untrained)."""
+    """Hidden widths of the actor."""
+    critic_arch: tuple[int, ...] = (16,)
+    """Hidden widths of TD3's critics, which cloning leaves untrained (small, so that the file stays small)."""
     eval_episodes: int = 20
     """Episodes of the task's evaluation set after each round (episode k from state k, seed k); 0: none."""
     seed: int = 0
@@ -83,6 +80,7 @@ class ImitationConfig:
         if not 0 <= self.beta <= 1 or self.lr <= 0:
             raise ValueError(f"need 0 <= beta <= 1 and lr > 0, got {self.beta}, {self.lr}")
         object.__setattr__(self, "net_arch", tuple(int(w) for w in self.net_arch))
+        object.__setattr__(self, "critic_arch", tuple(int(w) for w in self.critic_arch))
 
 
 def expert_observation(env: Any) -> np.ndarray:
@@ -100,26 +98,6 @@ def expert_observation(env: Any) -> np.ndarray:
     gripper = task.gripper_state().astype(np.float32)
     expert = np.concatenate([mesh.ravel(), gripper, task.goal()]).astype(np.float32)
     return np.clip(expert, task.observation_space.low, task.observation_space.high)
-
-
-def policy_info(env: Any, **extra: Any) -> dict[str, Any]:
-    """What a policy file was made for: ``env``'s task, observation mode, action mode and observation shape."""
-    task = env.unwrapped
-    return {"env": task.spec.id if task.spec is not None else type(task).__name__, "obs_mode": task.obs_mode,
-            "action_mode": task.action_mode, "observation_shape": list(task.observation_space.shape), **extra}
-
-
-def check_policy_file(path: str | os.PathLike, env: Any) -> None:
-    """ValueError in one line when the policy at ``path`` was made for another task, observation mode or action
-    mode than ``env`` (read from its `info_path`; a model without one is checked by shape only)."""
-    info = info_path(path)
-    if not info.is_file():
-        return
-    made_for, here = json.loads(info.read_text()), policy_info(env)
-    wrong = [f"{key} {made_for.get(key)!r} (this environment: {here[key]!r})"
-             for key in ("env", "obs_mode", "action_mode", "observation_shape") if made_for.get(key) != here[key]]
-    if wrong:
-        raise ValueError(f"policy {path} was made for {', '.join(wrong)}: make the environment it was trained on")
 
 
 def record_round(env: Any, expert: Any, learner: Any | None, episodes: int, seed: int, beta: float
@@ -184,20 +162,21 @@ def train_policy(config: ImitationConfig, progress: bool = True) -> dict[str, An
     from stable_baselines3 import TD3
 
     import cloth_env  # noqa: F401  (registers the tasks)
-    from cloth_env.envs.policies import SB3Policy, make_policy
+    from cloth_env.envs.policies import SB3Policy, info_path, make_policy, policy_info
     from cloth_env.envs.rollout import rollout
 
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
     settings = out / "config.json"
-    saved = {**asdict(config), "net_arch": list(config.net_arch)}
+    saved = {**asdict(config), "net_arch": list(config.net_arch), "critic_arch": list(config.critic_arch)}
     if settings.is_file() and json.loads(settings.read_text()) != json.loads(json.dumps(saved)):
         raise ValueError(f"{out} holds a run of other settings ({settings}): pass another out, or the same options")
     settings.write_text(json.dumps(saved, indent=1))
     torch.set_num_threads(1)
     env = gym.make(config.env, obs_mode=config.obs_mode, **config.env_kwargs)
     expert = make_policy("scripted", env)
-    model = TD3("MlpPolicy", env, policy_kwargs={"net_arch": list(config.net_arch)}, seed=config.seed, device="cpu")
+    arch = {"pi": list(config.net_arch), "qf": list(config.critic_arch)}
+    model = TD3("MlpPolicy", env, policy_kwargs={"net_arch": arch}, seed=config.seed, device="cpu")
     learner = SB3Policy(model)
     rounds = 1 + (config.rounds if config.method == "dagger" else 0)
     observations, labels = [], []

@@ -20,6 +20,7 @@ A policy is a callable ``policy(obs) -> action`` for one environment (policies t
 from __future__ import annotations
 
 import copy
+import json
 import os
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -289,6 +290,32 @@ class SB3Policy:
         return self.model.predict(obs, deterministic=self.deterministic)[0]
 
 
+def info_path(model: str | os.PathLike) -> Path:
+    """The file beside a policy's ``NAME.zip``, ``NAME.json``, that names the task, observation and action mode it
+    was made for."""
+    return Path(model).with_suffix(".json")
+
+
+def policy_info(env: Any, **extra: Any) -> dict[str, Any]:
+    """What a policy file was made for: ``env``'s task, observation mode, action mode and observation shape."""
+    task = env.unwrapped
+    return {"env": task.spec.id if task.spec is not None else type(task).__name__, "obs_mode": task.obs_mode,
+            "action_mode": task.action_mode, "observation_shape": list(task.observation_space.shape), **extra}
+
+
+def check_policy_file(path: str | os.PathLike, env: Any) -> None:
+    """ValueError in one line when the policy at ``path`` was made for another task, observation mode or action
+    mode than ``env`` (read from its `info_path`; a model without one is checked by shape only)."""
+    info = info_path(path)
+    if not info.is_file():
+        return
+    made_for, here = json.loads(info.read_text()), policy_info(env)
+    wrong = [f"{key} {made_for.get(key)!r} (this environment: {here[key]!r})"
+             for key in ("env", "obs_mode", "action_mode", "observation_shape") if made_for.get(key) != here[key]]
+    if wrong:
+        raise ValueError(f"policy {path} was made for {', '.join(wrong)}: make the environment it was trained on")
+
+
 def load_normalize(model_path: str | os.PathLike) -> Any | None:
     """The ``VecNormalize`` statistics saved beside ``model_path`` (`NORMALIZE_FILE`), or None if there are none."""
     import pickle
@@ -352,8 +379,6 @@ def make_policy(spec: str, env: gym.Env, seed: int | None = None) -> Policy:
         return TrueCentrePolicy(env)
     if spec == "learned":
         spec = str(learned_policy_path(env))
-    from cloth_env.envs.imitation import check_policy_file
-
     check_policy_file(spec, env)
     model = load_sb3_model(spec)
     if model.observation_space.shape != env.observation_space.shape:

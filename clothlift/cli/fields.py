@@ -83,11 +83,12 @@ def add_field_flags(parser: argparse.ArgumentParser, cls: type, skip: tuple[str,
                 if kind is None:
                     raise TypeError(f"{cls.__name__}.{f.name}: no flag type for {f.type}; give it in custom")
                 kwargs["type"] = kind
-                if nargs is not None:  # the default as it is typed
+                if nargs is not None:
                     kwargs["nargs"] = nargs
-                    kwargs["help"] += f" [default: {' '.join(map(str, default))}]"
         kwargs.update(extra)
-        if kwargs["default"] is None and not re.search(r"[\[(]default[: ]", kwargs["help"]):
+        if isinstance(kwargs["default"], tuple):  # the default as it is typed
+            kwargs["help"] += f" [default: {' '.join(map(str, kwargs['default']))}]"
+        elif kwargs["default"] is None and not re.search(r"[\[(]default[: ]", kwargs["help"]):
             kwargs["help"] += " [default: None]"
         parser.add_argument(*flags, **kwargs)
         names.append(f.name)

@@ -162,10 +162,11 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("train-policy", help="imitate a task's oracle on estimated meshes: demonstrations, behaviour "
                                             "cloning and DAgger rounds into an SB3 model (resumable)",
                        formatter_class=HelpFormatter)
+    widths = {"type": int, "nargs": "+"}
     names = add_field_flags(p, ImitationConfig, custom={
         "env": {"choices": task_ids()}, "obs_mode": {"choices": LEARNED_OBS_MODES}, "method": {"choices": METHODS},
-        "net_arch": {"type": int, "nargs": "+"}, "env_kwargs": {"type": lambda t: json.loads(json_object(t)),
-                                                                "metavar": "JSON"}})
+        "net_arch": widths, "critic_arch": widths,
+        "env_kwargs": {"type": lambda t: json.loads(json_object(t)), "metavar": "JSON"}})
     p.add_argument("--json", action="store_true", help="print the last round's figures as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar or per-round lines")
     p.set_defaults(func=_train_policy, config_fields=names)

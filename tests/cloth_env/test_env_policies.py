@@ -25,7 +25,7 @@ def test_policies_refuse_modes_they_cannot_act_in(small_kwargs):
     with pytest.raises(ValueError, match="action_mode='pick_lift'"):
         TrueCentrePolicy(picker)
     depth = ClothLiftEnv(**small_kwargs("depth"))
-    with pytest.raises(ValueError, match="obs_mode 'mesh_estimated' or 'mesh_true'"):
+    with pytest.raises(ValueError, match="obs_mode 'mesh_estimated' or 'mesh_tracked' or 'mesh_true'"):
         EstimatedCentrePolicy(depth)
     with pytest.raises(FileNotFoundError, match="neither one of"):
         make_policy("no/such/model.zip", depth)

@@ -32,8 +32,8 @@ def test_the_oracle_reads_the_true_mesh_in_the_learners_layout(lift_kwargs):
 def test_dagger_trains_saves_resumes_and_its_policy_loads_only_where_it_was_made_for(lift_kwargs, tmp_path):
     from stable_baselines3 import TD3
 
-    from cloth_env.envs.imitation import ImitationConfig, info_path, train_policy
-    from cloth_env.envs.policies import make_policy
+    from cloth_env.envs.imitation import ImitationConfig, train_policy
+    from cloth_env.envs.policies import info_path, make_policy
 
     config = ImitationConfig(env="ClothLift-v0", obs_mode="mesh_estimated", method="dagger", out=str(tmp_path / "run"),
                              demo_episodes=2, rounds=1, round_episodes=1, epochs=20, net_arch=(16,),
