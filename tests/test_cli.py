@@ -383,3 +383,18 @@ def test_ray_alone_uses_every_core_and_workers_wins():
         assert worker_count(parser.parse_args([*base, "--ray"])) == os.cpu_count()
         assert worker_count(parser.parse_args([*base, "--ray", "--workers", "3"])) == 3
         assert worker_count(parser.parse_args([*base, "--ray", "auto"])) == 1  # a cluster's address: --workers or 1
+
+
+def test_train_policy_flags_are_imitation_configs_fields():
+    from cloth_env.envs.imitation import ImitationConfig
+    from clothlift.cli.fields import fields_of
+
+    args = build_parser().parse_args(["train-policy", "--env", "ClothFold-v0", "--net-arch", "32", "32",
+                                      "--env-kwargs", '{"start_pool_size": 4}', "--method", "bc"])
+    config = ImitationConfig(**fields_of(args, args.config_fields))
+    assert (config.env, config.net_arch, config.env_kwargs, config.method) == (
+        "ClothFold-v0", (32, 32), {"start_pool_size": 4}, "bc")
+    defaults = build_parser().parse_args(["train-policy"])
+    assert ImitationConfig(**fields_of(defaults, defaults.config_fields)) == ImitationConfig()
+    blocks = _help_blocks(_subcommands()["train-policy"].format_help())
+    assert "[default: 64 64]" in blocks["--net-arch"] and "DAgger round k" in blocks["--beta"]
