@@ -9,6 +9,7 @@ from numpy.typing import ArrayLike
 
 from cloth_env.sim.config import ClothConfig, SceneConfig
 from cloth_env.sim.scene import GRASP_SLOTS, NUM_GRIPPERS, PARK_Z, build_model, grasp_equality_name, mujoco
+from clothlift.core.grasp import grasp_vertex
 
 PHYSICS_REVISION = 2
 """Revision of how `ClothSim` steps a config (substeps, the settle rule): with MuJoCo's version the physics
@@ -147,22 +148,9 @@ class ClothSim:
         mujoco.mj_forward(self.model, self.data)
 
     def vertex_at(self, xy: ArrayLike, layer: float | None = None) -> int:
-        """The grasp vertex for a world (x, y) point (m): the top-most vertex within ``grasp_radius``
-        of it, or the horizontally nearest vertex when none is that close.
-
-        With ``layer`` (m), the nearest of the vertices within ``grasp_radius`` that lie at most ``layer``
-        below the top-most one: a pinch of the top layer at the point, which on a flat cloth is the
-        vertex under the point rather than whichever neighbour a wrinkle lifts a millimetre higher.
-        """
-        v = self.vertices()
-        dist = np.linalg.norm(v[:, :2] - np.asarray(xy, dtype=np.float32)[None, :2], axis=1)
-        near = np.flatnonzero(dist <= self.cloth.grasp_radius)
-        if len(near) == 0:
-            return int(np.argmin(dist))
-        if layer is None:
-            return int(near[np.argmax(v[near, 2])])
-        top = near[v[near, 2] >= v[near, 2].max() - layer]
-        return int(top[np.argmin(dist[top])])
+        """The grasp vertex for a world (x, y) point (m): `clothlift.core.grasp.grasp_vertex` within
+        ``grasp_radius`` (the top-most vertex there; with ``layer`` (m), the nearest of the top layer)."""
+        return grasp_vertex(self.vertices(), xy, self.cloth.grasp_radius, layer)
 
     def grid_neighbours(self, vertex: int) -> np.ndarray:
         """The vertex and its (up to 8) grid neighbours, ``(K,)`` int64 indices."""

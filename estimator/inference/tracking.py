@@ -19,6 +19,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from clothlift.core.grasp import grasp_vertex
 from clothlift.core.grid import TemplateGraph
 
 PULLED_SHARE = 0.75
@@ -55,22 +56,11 @@ class Motion:
         return Motion(self.picks * factor, self.places * factor, self.grasp_radius * factor)
 
 
-def grasped_vertex(vertices: np.ndarray, point: np.ndarray, grasp_radius: float, layer: float) -> int:
-    """The vertex a gripper pinches at ``point (2,)`` on the mesh ``vertices (V, 3)`` (m): the nearest of the
-    vertices within ``grasp_radius`` that lie at most ``layer`` below the top-most one there, or the
-    horizontally nearest when none is that close (as the simulator picks, `ClothSim.vertex_at`)."""
-    dist = np.linalg.norm(vertices[:, :2] - np.asarray(point)[None], axis=1)
-    near = np.flatnonzero(dist <= grasp_radius)
-    if len(near) == 0:
-        return int(np.argmin(dist))
-    top = near[vertices[near, 2] >= vertices[near, 2].max() - layer]
-    return int(top[np.argmin(dist[top])])
-
-
 def carry(vertices: np.ndarray, motion: Motion, template: TemplateGraph) -> np.ndarray:
     """The mesh ``vertices (V, 3)`` (m, table at z = 0) after ``motion``: ``(V, 3)`` float32.
 
-    The grasped vertices (`grasped_vertex`, the top layer) move from their mean ``a`` to the places' mean ``b``.
+    The grasped vertices (`clothlift.core.grasp.grasp_vertex`, the top layer, as the simulator grasps) move from
+    their mean ``a`` to the places' mean ``b``.
     The hinge is the vertical plane half-way between them, normal to ``a - b``; the held part is every vertex
     on ``a``'s side that the mesh connects to a grasped vertex without crossing the hinge (so a layer under the
     grasped one stays). It turns half a turn about a horizontal axis in the hinge plane, one cloth radius over
@@ -82,7 +72,7 @@ def carry(vertices: np.ndarray, motion: Motion, template: TemplateGraph) -> np.n
     """
     x = np.asarray(vertices, dtype=np.float64)
     radius = float(template.z0)
-    grasped = [grasped_vertex(x, p, motion.grasp_radius, radius) for p in motion.picks]
+    grasped = [grasp_vertex(x, p, motion.grasp_radius, radius) for p in motion.picks]
     a, b = x[grasped, :2].mean(axis=0), motion.places.mean(axis=0)
     length = float(np.linalg.norm(a - b))
     if length < 1e-3:
