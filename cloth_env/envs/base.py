@@ -360,7 +360,12 @@ class ClothEnv(gym.Env):
 
     def observe(self) -> np.ndarray:
         """The observation of the current state (float32, inside ``observation_space``)."""
-        main = self.observation.observe(self)
+        return self.observation_of(self.observation.observe(self))
+
+    def observation_of(self, main: np.ndarray) -> np.ndarray:
+        """The observation with ``main`` as its mode's part (the layout's ``main_size`` entries, e.g. the true
+        mesh in place of the estimate) and the current gripper state and goal, float32 inside
+        ``observation_space``."""
         gripper = self.gripper_state().astype(np.float32)
         gripper[:3] = np.clip(gripper[:3], POSITION_LOW, POSITION_HIGH)
         obs = np.concatenate([main.ravel(), gripper, self.goal()]).astype(np.float32)

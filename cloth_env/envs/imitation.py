@@ -91,13 +91,7 @@ def expert_observation(env: Any) -> np.ndarray:
     task = env.unwrapped
     if not task.observation.mesh:
         raise ValueError(f"the oracle labels mesh observations; {task.obs_mode!r} holds no mesh")
-    obs = task.observe() if task.obs_mode == "mesh_true" else None
-    if obs is not None:
-        return obs
-    mesh = MeshTrue(task.layout.num_vertices, task.layout.image_size).observe(task)
-    gripper = task.gripper_state().astype(np.float32)
-    expert = np.concatenate([mesh.ravel(), gripper, task.goal()]).astype(np.float32)
-    return np.clip(expert, task.observation_space.low, task.observation_space.high)
+    return task.observation_of(MeshTrue(task.layout.num_vertices, task.layout.image_size).observe(task))
 
 
 def record_round(env: Any, expert: Any, learner: Any | None, episodes: int, seed: int, beta: float
