@@ -345,16 +345,21 @@ def load_sb3_model(path: str | os.PathLike) -> Any:
     raise ValueError(f"{path}: cannot tell the SB3 algorithm from its policy class module {module!r}")
 
 
+def shipped_policies() -> Path:
+    """The directory of the shipped learned policies, ``clothlift.assets/policies``."""
+    from importlib.resources import files
+
+    return Path(str(files("clothlift.assets") / "policies"))
+
+
 def learned_policy_path(env: gym.Env) -> Path:
     """The shipped learned policy of ``env``'s task and observation mode, ``clothlift.assets/policies/
     {task}_{obs_mode}.zip``; FileNotFoundError naming the ones shipped and how to make one otherwise."""
-    from importlib.resources import files
-
     unwrapped: Any = env.unwrapped
     task = getattr(unwrapped, "task", None)
     if task is None:
         raise ValueError(f"no learned policy for {type(unwrapped).__name__}: it is not a registered task")
-    shipped = Path(str(files("clothlift.assets") / "policies"))
+    shipped = shipped_policies()
     path = shipped / f"{task.name}_{unwrapped.obs_mode}.zip"
     if not path.is_file():
         have = sorted(p.stem for p in shipped.glob("*.zip")) if shipped.is_dir() else []
@@ -362,6 +367,19 @@ def learned_policy_path(env: gym.Env) -> Path:
                                 f"{', '.join(have) or 'none'}); make one with `clothlift train-policy --env {task.id} "
                                 f"--obs-mode {unwrapped.obs_mode}` and pass its model.zip as --policy")
     return path
+
+
+def learned_obs_mode(env_id: str) -> str:
+    """The observation mode of the learned policy shipped for ``env_id`` (read from its `info_path`);
+    FileNotFoundError when none is shipped."""
+    from cloth_env.tasks import task_spec
+
+    name = task_spec(env_id).name
+    shipped = sorted(shipped_policies().glob(f"{name}_*.json"))
+    if not shipped:
+        raise FileNotFoundError(f"no learned policy is shipped for {env_id}; make one with `clothlift train-policy "
+                                f"--env {env_id}` and pass its model.zip as --policy")
+    return str(json.loads(shipped[0].read_text())["obs_mode"])
 
 
 def make_policy(spec: str, env: gym.Env, seed: int | None = None) -> Policy:

@@ -58,6 +58,7 @@ def _demo(args: argparse.Namespace) -> int:
 
 
 def _rollout(args: argparse.Namespace) -> int:
+    from cloth_env.envs.policies import learned_obs_mode
     from cloth_env.envs.rollout import rollout
 
     if args.obs_mode is None:  # a learned policy reads what it was trained on, everything else the true mesh
@@ -69,22 +70,6 @@ def _rollout(args: argparse.Namespace) -> int:
           f"{summary['success_rate']:.2f}, mean return {summary['mean_return']:.3f}, mean final score "
           f"{summary['mean_final_score']:.3f}")
     return 0
-
-
-def learned_obs_mode(env_id: str) -> str:
-    """The observation mode of the learned policy shipped for ``env_id`` (`cloth_env.envs.policies.
-    learned_policy_path`); FileNotFoundError when none is shipped."""
-    from importlib.resources import files
-    from pathlib import Path
-
-    from cloth_env.tasks import task_spec
-
-    name = task_spec(env_id).name
-    shipped = sorted(Path(str(files("clothlift.assets") / "policies")).glob(f"{name}_*.json"))
-    if not shipped:
-        raise FileNotFoundError(f"no learned policy is shipped for {env_id}; make one with `clothlift train-policy "
-                                f"--env {env_id}` and pass its model.zip as --policy")
-    return str(json.loads(shipped[0].read_text())["obs_mode"])
 
 
 def _train_policy(args: argparse.Namespace) -> int:

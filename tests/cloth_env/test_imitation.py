@@ -76,8 +76,7 @@ def test_bad_settings_and_a_missing_learned_policy_are_one_clear_error(lift_kwar
 
 
 def test_the_shipped_learned_lift_policy_loads_by_name_on_its_observation_mode():
-    from cloth_env.envs.policies import make_policy
-    from clothlift.cli.tasks import learned_obs_mode
+    from cloth_env.envs.policies import learned_obs_mode, make_policy
 
     assert learned_obs_mode("ClothLift-v0") == "mesh_estimated"
     env = gym.make("ClothLift-v0", obs_mode="mesh_estimated", start_states="eval")
