@@ -372,8 +372,8 @@ class ClothStateEstimator:
         if not self.model.spec.message_passing:
             raise ValueError(f"all_steps needs a head with message-passing updates (a GAT checkpoint); this one is "
                              f"the {self.model.spec.display_name}")
-        if fit is not False or camera is not None or symmetries != 1 or not (
-                table == "nominal" or (table == "auto" and self._auto_is_nominal(camera))) or (
+        nominal = _is_nominal(table) or (isinstance(table, str) and table == "auto" and self._auto_is_nominal(None))
+        if fit is not False or camera is not None or symmetries != 1 or not nominal or (
                 cloth_side is not None and abs(float(cloth_side) - self.config.cloth_side) > 1e-6):
             raise ValueError("all_steps gives the network's meshes as the training camera sees the nominal table: "
                              "pass fit=False and table='nominal', without camera=, cloth_side= or symmetries=")

@@ -122,6 +122,8 @@ def test_batches_and_steps_are_options_of_predict(estimator):
     np.testing.assert_allclose(steps[-1], estimator.predict(many[:2], fit=False), atol=1e-6)
     with pytest.raises(ValueError, match="fit=False"):
         estimator.predict(many[:2], all_steps=True, symmetries=4, fit=False)
+    with pytest.raises(ValueError, match="fit=False"):  # a plane is no nominal table
+        estimator.predict(many[:2], all_steps=True, fit=False, table=np.array([0.0, 0.0, 1.0, 0.0]))
     with pytest.raises(ValueError, match="batch_size"):
         estimator.predict(many, batch_size=0)
     with pytest.raises(ValueError, match="float32"):  # the input's checks come before the table's
