@@ -140,7 +140,7 @@ class MeshTracked(_Mesh):
     def observe(self, env: Any) -> np.ndarray:
         from estimator.inference.tracking import Motion
 
-        depth, motion = env.observed_depth(), getattr(env.action, "motion", None)
+        depth, motion = env.observed_depth(), env.action.motion
         previous = self._previous if env.actions_taken > 0 else None
         with env.timer("estimate"):
             step = env.estimator.track(depth, previous, None if motion is None else Motion(

@@ -227,11 +227,12 @@ def fit_to_depth(vertices: np.ndarray, depth: np.ndarray, camera: CameraModel, t
         observed = observed[rng.integers(0, len(observed), config.points)]
         observed_tree = cKDTree(observed[:, :2])
         surface = np.where(cloth, image.ravel(), 0.0).reshape(h, w)
-        shape_rhs = config.smooth * laplacian @ predicted
         x = predicted.copy()
         for _ in range(config.iterations):
             if config.inextensible:  # local step: each edge at rest length along its current direction
                 shape_rhs = config.smooth * _edge_rhs(x, senders, receivers, rest)
+            else:  # the prediction's edge vectors
+                shape_rhs = config.smooth * laplacian @ predicted
             rhs_fixed = shape_rhs + config.prior * predicted
             weight, target = np.zeros(len(x)), np.zeros_like(x)
             local = camera.camera_frame(x)

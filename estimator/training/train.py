@@ -147,7 +147,7 @@ def _train_epoch(model: EstimatorModel, optimizer: torch.optim.Optimizer, data: 
     return total / max(count, 1)
 
 
-def _validate(model: EstimatorModel, data: TrainSplit, device: str) -> dict[str, float]:
+def _validate(model: EstimatorModel, data: TrainSplit) -> dict[str, float]:
     """l1 (m), mve_cm and mve_sym_cm of the validation split, in the model's world."""
     if not len(data):
         return {"l1": math.nan, "mve_cm": math.nan, "mve_sym_cm": math.nan}
@@ -222,7 +222,7 @@ def train(config: TrainConfig, on_epoch_end: Callable[[int, dict[str, Any]], Non
             group["lr"] = lr
         train_l1 = _train_epoch(model, optimizer, data, config, epoch)
         train_s = time.perf_counter() - t0
-        scores = _validate(model, val, config.device)
+        scores = _validate(model, val)
         seconds = time.perf_counter() - t0
         row = {"epoch": epoch + 1, "lr": lr, "train_l1": train_l1, "val_l1": scores["l1"],
                "val_mve_cm": scores["mve_cm"], "val_mve_sym_cm": scores["mve_sym_cm"], "epoch_seconds": seconds,
