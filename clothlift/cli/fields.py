@@ -50,11 +50,10 @@ def _scalar(annotation: str) -> tuple[type | None, int | None]:
     for part in (p.strip() for p in annotation.split("|")):
         if part in _TYPES:
             return _TYPES[part], None
-        match = re.fullmatch(r"tuple\[(\w+)(?:, (\w+))*\]", part)
-        if match and part.count(",") >= 1 and "..." not in part:
-            inner = {t.strip() for t in part[6:-1].split(",")}
-            if len(inner) == 1 and next(iter(inner)) in _TYPES:
-                return _TYPES[next(iter(inner))], part.count(",") + 1
+        inner = re.fullmatch(r"tuple\[(.+)\]", part)
+        names = [] if inner is None else [t.strip() for t in inner.group(1).split(",")]
+        if len(names) > 1 and len(set(names)) == 1 and names[0] in _TYPES:  # tuple[float, float], not tuple[int, ...]
+            return _TYPES[names[0]], len(names)
     return None, None
 
 
