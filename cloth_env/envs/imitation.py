@@ -8,11 +8,13 @@ only what a robot would have (``mesh_estimated`` or ``mesh_tracked``).
 `train_policy` runs rounds: round 0 records the oracle's own episodes (the demonstrations); each later round
 (``method="dagger"``) lets the learner act, the oracle acting instead with probability ``beta ** round``, and
 records the oracle's action for every state visited (Ross et al. 2011). After each round the learner, the actor of
-an SB3 TD3 model (deterministic, ``Box(-1, 1)`` actions), is fitted to all the labels so far by mean squared error
-(behaviour cloning), saved as an SB3 ``model.zip`` (``TD3.load`` reads it) with ``model.json`` beside it
-(`cloth_env.envs.policies.info_path`: the task, observation mode and action mode it was made for, which
-`cloth_env.envs.policies.check_policy_file` holds a user's environment to), and evaluated on the task's evaluation
-set. A round's labels are saved as it ends (``round_K.npz``), so an interrupted run resumes at the round it was in.
+an SB3 TD3 model (deterministic, ``Box(-1, 1)`` actions), is fitted to all the labels so far (behaviour cloning):
+SB3's MLP actor by mean squared error on the actions (``policy="mlp"``), or the vertex-pointer actor on the
+oracle's vertices and offsets (``policy="pointer"``, `cloth_env.envs.pointer_policy`). It is saved as an SB3
+``model.zip`` (``TD3.load`` reads it) with ``model.json`` beside it (`cloth_env.envs.policies.info_path`: the
+task, observation mode and action mode it was made for, which `cloth_env.envs.policies.check_policy_file` holds a
+user's environment to), and evaluated on the task's evaluation set. A round's labels are saved as it ends
+(``round_K.npz``, with the CPU seconds it took), so an interrupted run resumes at the round it was in.
 ``curve.csv`` and ``curve.png`` hold the learning curve.
 """
 
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +30,12 @@ from typing import Any
 import numpy as np
 
 METHODS = ("bc", "dagger")
+POLICIES = ("mlp", "pointer")
+"""Learner networks: SB3's MLP actor on the raw observation, or the vertex-pointer actor
+(`cloth_env.envs.pointer_policy`)."""
+PLACE_ANCHORS = ("vertex", "picked")
+"""Where the pointer actor measures a place from: a chosen vertex (a fold lays a corner on its partner) or the
+picked vertex (a flatten drags it)."""
 """Imitation methods: behaviour cloning on the demonstrations alone, or DAgger rounds after them."""
 LEARNED_OBS_MODES = ("mesh_estimated", "mesh_tracked")
 """The observation modes a learner reads (a robot's: the oracle reads the true mesh)."""
@@ -42,6 +51,11 @@ class ImitationConfig:
     """What the learner reads: ``mesh_estimated`` or ``mesh_tracked``."""
     method: str = "dagger"
     """``bc`` (the demonstrations alone) or ``dagger`` (then rounds in which the learner acts)."""
+    policy: str = "mlp"
+    """The learner's network: ``mlp`` (SB3's, on the raw observation) or ``pointer`` (it picks and places on
+    vertices of the mesh, `cloth_env.envs.pointer_policy`)."""
+    place_anchor: str = "vertex"
+    """``pointer`` only: places measured from a chosen vertex (``vertex``) or from the picked one (``picked``)."""
     out: str = "runs/policy"
     """Run directory: the rounds' labels, ``model.zip`` with ``model.json``, ``curve.csv``, ``curve.png``."""
     demo_episodes: int = 20
@@ -59,7 +73,7 @@ class ImitationConfig:
     lr: float = 1e-3
     """Adam learning rate of the cloning."""
     net_arch: tuple[int, ...] = (64, 64)
-    """Hidden widths of the actor."""
+    """Hidden widths of the actor (``mlp``; the ``pointer`` actor's layers are ``net_arch[0]`` wide)."""
     critic_arch: tuple[int, ...] = (16,)
     """Hidden widths of TD3's critics, which cloning leaves untrained (small, so that the file stays small)."""
     eval_episodes: int = 20
@@ -72,6 +86,9 @@ class ImitationConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.policy not in POLICIES or self.place_anchor not in PLACE_ANCHORS:
+            raise ValueError(f"need policy in {POLICIES} and place_anchor in {PLACE_ANCHORS}, got "
+                             f"{self.policy!r}, {self.place_anchor!r}")
         if self.obs_mode not in LEARNED_OBS_MODES:
             raise ValueError(f"obs_mode must be one of {LEARNED_OBS_MODES} (what a robot reads; the oracle reads "
                              f"the true mesh), got {self.obs_mode!r}")
@@ -95,12 +112,13 @@ def expert_observation(env: Any) -> np.ndarray:
 
 
 def record_round(env: Any, expert: Any, learner: Any | None, episodes: int, seed: int, beta: float
-                 ) -> tuple[np.ndarray, np.ndarray, list[float]]:
+                 ) -> dict[str, np.ndarray]:
     """Run ``episodes`` episodes (seeds ``seed + k``) acting with ``learner`` (None: the oracle), the oracle
-    acting instead with probability ``beta``; return every visited state's observation ``(N, obs)``, the
-    oracle's action there ``(N, act)`` and the episodes' final scores."""
+    acting instead with probability ``beta``. Returns every visited state's ``observations (N, obs)`` (the
+    learner's) and ``expert_observations (N, obs)`` (the oracle's, on the true mesh), the oracle's action there
+    ``labels (N, act)``, the action's pick ``workspaces (N,)`` (m) and the episodes' final ``scores``."""
     rng = np.random.default_rng(seed)
-    observations, labels, scores = [], [], []
+    observations, expert_observations, labels, workspaces, scores = [], [], [], [], []
     for k in range(episodes):
         obs, info = env.reset(seed=seed + k)
         for policy in (expert, learner):
@@ -108,35 +126,52 @@ def record_round(env: Any, expert: Any, learner: Any | None, episodes: int, seed
                 policy.reset(seed + k)
         done = False
         while not done:
-            label = np.asarray(expert(expert_observation(env)), dtype=np.float32)
+            seen = expert_observation(env)
+            label = np.asarray(expert(seen), dtype=np.float32)
             observations.append(obs.astype(np.float32))
+            expert_observations.append(seen.astype(np.float32))
             labels.append(label)
+            workspaces.append(float(getattr(env.unwrapped.action, "workspace", np.nan)))
             act = label if learner is None or rng.random() < beta else learner(obs)
             obs, _, terminated, truncated, info = env.step(act)
             done = terminated or truncated
         scores.append(float(info["score"]))
-    return np.stack(observations), np.stack(labels), scores
+    return {"observations": np.stack(observations), "expert_observations": np.stack(expert_observations),
+            "labels": np.stack(labels), "workspaces": np.asarray(workspaces), "scores": np.asarray(scores)}
 
 
-def clone(model: Any, observations: np.ndarray, labels: np.ndarray, epochs: int, batch_size: int, lr: float,
-          seed: int) -> float:
-    """Fit the actor of the SB3 TD3 ``model`` to ``labels`` ``(N, act)`` in [-1, 1] at ``observations``
-    ``(N, obs)`` by mean squared error (Adam); its target actor takes the weights. Returns the last epoch's
-    mean loss."""
+def clone(model: Any, data: dict[str, np.ndarray], epochs: int, batch_size: int, lr: float, seed: int) -> float:
+    """Fit the actor of the SB3 TD3 ``model`` to the oracle's labels in ``data`` (`record_round`'s arrays, the
+    rounds so far concatenated) by Adam; its target actor takes the weights. SB3's MLP actor regresses the
+    actions ``(N, act)`` in [-1, 1] at the ``observations (N, obs)`` by mean squared error; the pointer actor
+    learns the oracle's vertices and offsets (`cloth_env.envs.pointer_policy.pointer_loss`). Returns the last
+    epoch's mean loss."""
     import torch
+
+    from cloth_env.envs.pointer_policy import PointerActor, pointer_loss, pointer_targets
 
     torch.manual_seed(seed)
     actor = model.actor
     optimiser = torch.optim.Adam(actor.parameters(), lr=lr)
-    x = torch.as_tensor(observations, dtype=torch.float32)
-    y = torch.as_tensor(labels, dtype=torch.float32)
+    x = torch.as_tensor(data["observations"], dtype=torch.float32)
+    if isinstance(actor, PointerActor):
+        targets = {k: torch.as_tensor(v) for k, v in pointer_targets(
+            actor, data["expert_observations"], data["labels"], data["observations"], data["workspaces"]).items()}
+
+        def objective(batch: torch.Tensor) -> torch.Tensor:
+            return pointer_loss(actor, x[batch], {k: v[batch] for k, v in targets.items()})
+    else:
+        y = torch.as_tensor(data["labels"], dtype=torch.float32)
+
+        def objective(batch: torch.Tensor) -> torch.Tensor:
+            return torch.nn.functional.mse_loss(actor(x[batch]), y[batch])
     loss_sum = 0.0
     actor.train()
     for _ in range(epochs):
         order, loss_sum = torch.randperm(len(x)), 0.0
         for i in range(0, len(x), batch_size):
             batch = order[i:i + batch_size]
-            loss = torch.nn.functional.mse_loss(actor(x[batch]), y[batch])
+            loss = objective(batch)
             optimiser.zero_grad()
             loss.backward()
             optimiser.step()
@@ -170,38 +205,50 @@ def train_policy(config: ImitationConfig, progress: bool = True) -> dict[str, An
     env = gym.make(config.env, obs_mode=config.obs_mode, **config.env_kwargs)
     expert = make_policy("scripted", env)
     arch = {"pi": list(config.net_arch), "qf": list(config.critic_arch)}
-    model = TD3("MlpPolicy", env, policy_kwargs={"net_arch": arch}, seed=config.seed, device="cpu")
+    if config.policy == "pointer":
+        from cloth_env.envs.pointer_policy import PointerPolicy, pointer_layout
+
+        pointer = {**pointer_layout(env, config.place_anchor), "width": config.net_arch[0]}
+        model = TD3(PointerPolicy, env, policy_kwargs={"net_arch": arch, "pointer": pointer}, seed=config.seed,
+                    device="cpu")
+    else:
+        model = TD3("MlpPolicy", env, policy_kwargs={"net_arch": arch}, seed=config.seed, device="cpu")
     learner = SB3Policy(model)
     rounds = 1 + (config.rounds if config.method == "dagger" else 0)
-    observations, labels = [], []
+    parts: list[dict[str, np.ndarray]] = []
     curve: list[dict[str, Any]] = []
     result: dict[str, Any] = {}
+    cpu_seconds = 0.0  # this process's CPU time: recording (kept in the round files), cloning, evaluation
     for r in range(rounds):
         part = out / f"round_{r}.npz"
         if part.is_file():  # a finished round of an interrupted run
-            with np.load(part) as data:
-                obs, act, scores = data["observations"], data["labels"], list(data["scores"])
+            with np.load(part) as saved_round:
+                data = dict(saved_round)
         else:
+            started = time.process_time()
             episodes = config.demo_episodes if r == 0 else config.round_episodes
-            obs, act, scores = record_round(env, expert, None if r == 0 else learner, episodes,
-                                            1000 * (r + 1) + config.seed, config.beta ** r)
-            np.savez(part.with_suffix(".tmp.npz"), observations=obs, labels=act, scores=np.asarray(scores))
+            data = record_round(env, expert, None if r == 0 else learner, episodes, 1000 * (r + 1) + config.seed,
+                                config.beta ** r)
+            data["cpu_s"] = np.asarray(time.process_time() - started)
+            np.savez(part.with_suffix(".tmp.npz"), **data)  # type: ignore[arg-type]
             os.replace(part.with_suffix(".tmp.npz"), part)
-        observations.append(obs)
-        labels.append(act)
-        loss = clone(model, np.concatenate(observations), np.concatenate(labels), config.epochs,
-                     config.batch_size, config.lr, config.seed + r)
+        parts.append(data)
+        started = time.process_time()
+        merged = {key: np.concatenate([p[key] for p in parts]) for key in ("observations", "expert_observations",
+                                                                           "labels", "workspaces")}
+        loss = clone(model, merged, config.epochs, config.batch_size, config.lr, config.seed + r)
+        samples = len(merged["labels"])
         model.save(out / "model.zip")
-        info_path(out / "model.zip").write_text(json.dumps(policy_info(env, method=config.method, rounds=r + 1,
-                                                                       samples=int(sum(map(len, observations)))),
-                                                           indent=1))
+        info_path(out / "model.zip").write_text(json.dumps(policy_info(
+            env, method=config.method, policy=config.policy, rounds=r + 1, samples=samples), indent=1))
         summary = None
         if config.eval_episodes:
             eval_kwargs = {**config.env_kwargs, "start_states": "eval"}
             summary = rollout(config.env, str(out / "model.zip"), config.obs_mode, config.eval_episodes, 0,
                               out / f"eval_round_{r}.jsonl", 1, eval_kwargs, progress=progress)
-        result = {"round": r, "samples": int(sum(len(o) for o in observations)), "round_mean_score":
-                  float(np.mean(scores)), "loss": loss, "eval": summary, "model": str(out / "model.zip")}
+        cpu_seconds += float(data["cpu_s"]) + time.process_time() - started
+        result = {"round": r, "samples": samples, "round_mean_score": float(np.mean(data["scores"])),
+                  "loss": loss, "cpu_hours": cpu_seconds / 3600, "eval": summary, "model": str(out / "model.zip")}
         curve.append({k: v for k, v in result.items() if k != "eval"}
                      | ({"eval_success_rate": summary["success_rate"], "eval_mean_final_score":
                          summary["mean_final_score"]} if summary else {}))

@@ -338,11 +338,12 @@ def load_sb3_model(path: str | os.PathLike) -> Any:
     data, _, _ = load_from_zip_file(path, device="cpu")
     if data is None:
         raise ValueError(f"{path}: not an SB3 model file (it holds no saved data)")
-    module = getattr(data.get("policy_class"), "__module__", "")
-    for name in ("SAC", "PPO", "TD3", "A2C", "DDPG"):
-        if f".{name.lower()}." in f"{module}.":
+    policy_class = data.get("policy_class")
+    modules = [getattr(c, "__module__", "") for c in getattr(policy_class, "__mro__", [policy_class])]
+    for name in ("SAC", "PPO", "TD3", "A2C", "DDPG"):  # a custom policy class derives from its algorithm's
+        if any(f".{name.lower()}." in f"{module}." for module in modules):
             return getattr(sb3, name).load(path, device="cpu")
-    raise ValueError(f"{path}: cannot tell the SB3 algorithm from its policy class module {module!r}")
+    raise ValueError(f"{path}: cannot tell the SB3 algorithm from its policy class module {modules[0]!r}")
 
 
 def shipped_policies() -> Path:

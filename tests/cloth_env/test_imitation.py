@@ -86,3 +86,99 @@ def test_the_shipped_learned_lift_policy_loads_by_name_on_its_observation_mode()
     env.close()
     with pytest.raises(FileNotFoundError, match="no learned policy is shipped for ClothLift-v0 on mesh_true"):
         make_policy("learned", gym.make("ClothLift-v0", obs_mode="mesh_true", start_states="eval"))
+
+
+@pytest.fixture()
+def fold_kwargs(small_kwargs):
+    kwargs = small_kwargs("mesh_true", action_mode="dual_pick_place", max_actions=2)
+    return {k: v for k, v in kwargs.items() if k != "obs_mode"}
+
+
+def test_the_pointer_actors_flat_fit_and_grasp_mask_are_the_scripted_flattens(small_kwargs):
+    import torch
+
+    from cloth_env.envs.pointer_policy import flat_fit_moves, mesh_sides, top_mask
+    from cloth_env.envs.policies import fit_flat, top_vertices
+
+    env = gym.make("ClothFlatten-v0", **small_kwargs("mesh_true", action_mode="pick_place"))
+    env.reset(seed=0)
+    sim = env.unwrapped.sim
+    mesh = sim.vertices()
+    side = torch.tensor([sim.cloth.side])
+    policy = make_policy_for(env)
+    target = fit_flat(mesh, policy.template, policy.max_shift, policy.weights(mesh))
+    batch = torch.as_tensor(mesh[None], dtype=torch.float32)
+    moves = flat_fit_moves(batch, side)[0].numpy() * sim.cloth.side
+    np.testing.assert_allclose(mesh[:, :2] + moves, target, atol=1e-4)
+    top = top_mask(batch, side * sim.cloth.grasp_radius / sim.cloth.side)[0].numpy()
+    np.testing.assert_array_equal(top, top_vertices(mesh, sim.cloth.grasp_radius))
+    assert abs(float(mesh_sides(batch, sim.cloth.grid_n)[0]) - sim.cloth.side) < 0.05 * sim.cloth.side
+    env.close()
+
+
+def make_policy_for(env):
+    from cloth_env.envs.policies import make_policy
+
+    return make_policy("scripted", env)
+
+
+def test_the_oracles_fold_actions_are_vertices_and_offsets_the_pointer_actor_can_output(fold_kwargs):
+    import torch
+    from stable_baselines3 import TD3
+
+    from cloth_env.envs.pointer_policy import PointerPolicy, pointer_layout, pointer_targets
+
+    env = gym.make("ClothFold-v0", obs_mode="mesh_true", **fold_kwargs)
+    obs, _ = env.reset(seed=0)
+    expert = make_policy_for(env)
+    expert.reset(0)
+    label = expert(obs)
+    model = TD3(PointerPolicy, env, policy_kwargs={"net_arch": {"pi": [8], "qf": [8]},
+                                                   "pointer": {**pointer_layout(env, "vertex"), "width": 8}})
+    actor = model.actor
+    targets = pointer_targets(actor, obs[None], label[None], obs[None], np.array([env.unwrapped.action.workspace]))
+    mesh, _, side = actor.split(torch.as_tensor(obs[None]))
+    xy = mesh[0, :, :2].numpy()
+    picks = xy[targets["pick"][0]]
+    places = xy[targets["place"][0]] + targets["offset"][0] * float(side[0])
+    rebuilt = np.concatenate([picks.ravel(), places.ravel()]) / (actor.workspace_share * float(side[0]))
+    np.testing.assert_allclose(rebuilt, label, atol=1e-4)
+    action = model.predict(obs, deterministic=True)[0]
+    assert action.shape == (8,) and env.action_space.contains(action.astype(np.float32))
+    env.close()
+
+
+def test_a_pointer_policy_is_cloned_saved_and_loaded_with_sb3s_own_load(fold_kwargs, tmp_path):
+    from stable_baselines3 import TD3
+
+    from cloth_env.envs.imitation import ImitationConfig, train_policy
+    from cloth_env.envs.pointer_policy import PointerActor
+    from cloth_env.envs.policies import make_policy
+
+    kwargs = fold_kwargs
+    config = ImitationConfig(env="ClothFold-v0", obs_mode="mesh_estimated", method="bc", policy="pointer",
+                             out=str(tmp_path / "run"), demo_episodes=1, epochs=300, lr=1e-2, net_arch=(16,),
+                             eval_episodes=0, env_kwargs=kwargs)
+    first = train_policy(config, progress=False)
+    assert first["samples"] == 2 and first["cpu_hours"] > 0
+    model = TD3.load(tmp_path / "run" / "model.zip", device="cpu")
+    assert isinstance(model.actor, PointerActor)
+    env = gym.make("ClothFold-v0", obs_mode="mesh_estimated", **kwargs)
+    obs, _ = env.reset(seed=1000)
+    np.testing.assert_allclose(make_policy(str(tmp_path / "run" / "model.zip"), env)(obs),
+                               model.predict(obs, deterministic=True)[0], atol=1e-6)
+    env.close()
+    # fitted to its two labels, the cloned actor points at the oracle's vertices on the demonstration's states
+    import torch
+
+    from cloth_env.envs.pointer_policy import pointer_targets
+
+    with np.load(tmp_path / "run" / "round_0.npz") as data:
+        targets = pointer_targets(model.actor, data["expert_observations"], data["labels"], data["observations"],
+                                  data["workspaces"])
+        with torch.no_grad():
+            encoded = model.actor.encode(torch.as_tensor(data["observations"]))
+            pick_logits = model.actor.pick_logits(encoded)
+            place_logits, _ = model.actor.place_heads(encoded, torch.as_tensor(targets["pick"]))
+    np.testing.assert_array_equal(pick_logits.argmax(-1).numpy(), targets["pick"])
+    np.testing.assert_array_equal(place_logits.argmax(-1).numpy(), targets["place"])
