@@ -33,6 +33,8 @@ METHODS = ("bc", "dagger")
 POLICIES = ("mlp", "pointer")
 """Learner networks: SB3's MLP actor on the raw observation, or the vertex-pointer actor
 (`cloth_env.envs.pointer_policy`)."""
+EXPERTS = ("oracle", "scripted")
+"""Who labels: the scripted policy on the true mesh, or on the learner's own observation."""
 PLACE_ANCHORS = ("vertex", "picked")
 """Where the pointer actor measures a place from: a chosen vertex (a fold lays a corner on its partner) or the
 picked vertex (a flatten drags it)."""
@@ -54,6 +56,9 @@ class ImitationConfig:
     policy: str = "mlp"
     """The learner's network: ``mlp`` (SB3's, on the raw observation) or ``pointer`` (it picks and places on
     vertices of the mesh, `cloth_env.envs.pointer_policy`)."""
+    expert: str = "oracle"
+    """Who labels the states: ``oracle`` (the task's scripted policy on the true mesh) or ``scripted`` (the same
+    policy on the learner's own observation: labels the learner can tell from what it reads)."""
     place_anchor: str = "vertex"
     """``pointer`` only: places measured from a chosen vertex (``vertex``) or from the picked one (``picked``)."""
     out: str = "runs/policy"
@@ -86,9 +91,9 @@ class ImitationConfig:
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
-        if self.policy not in POLICIES or self.place_anchor not in PLACE_ANCHORS:
-            raise ValueError(f"need policy in {POLICIES} and place_anchor in {PLACE_ANCHORS}, got "
-                             f"{self.policy!r}, {self.place_anchor!r}")
+        if self.policy not in POLICIES or self.place_anchor not in PLACE_ANCHORS or self.expert not in EXPERTS:
+            raise ValueError(f"need policy in {POLICIES}, place_anchor in {PLACE_ANCHORS} and expert in {EXPERTS}, "
+                             f"got {self.policy!r}, {self.place_anchor!r}, {self.expert!r}")
         if self.obs_mode not in LEARNED_OBS_MODES:
             raise ValueError(f"obs_mode must be one of {LEARNED_OBS_MODES} (what a robot reads; the oracle reads "
                              f"the true mesh), got {self.obs_mode!r}")
@@ -111,11 +116,12 @@ def expert_observation(env: Any) -> np.ndarray:
     return task.observation_of(MeshTrue(task.layout.num_vertices, task.layout.image_size).observe(task))
 
 
-def record_round(env: Any, expert: Any, learner: Any | None, episodes: int, seed: int, beta: float
-                 ) -> dict[str, np.ndarray]:
-    """Run ``episodes`` episodes (seeds ``seed + k``) acting with ``learner`` (None: the oracle), the oracle
-    acting instead with probability ``beta``. Returns every visited state's ``observations (N, obs)`` (the
-    learner's) and ``expert_observations (N, obs)`` (the oracle's, on the true mesh), the oracle's action there
+def record_round(env: Any, expert: Any, learner: Any | None, episodes: int, seed: int, beta: float,
+                 privileged: bool = True) -> dict[str, np.ndarray]:
+    """Run ``episodes`` episodes (seeds ``seed + k``) acting with ``learner`` (None: the expert), the expert
+    acting instead with probability ``beta``. The expert reads the true mesh (``privileged``: the oracle,
+    `expert_observation`) or the learner's own observation. Returns every visited state's ``observations (N,
+    obs)`` (the learner's) and ``expert_observations (N, obs)`` (what the expert read), the expert's action there
     ``labels (N, act)``, the action's pick ``workspaces (N,)`` (m) and the episodes' final ``scores``."""
     rng = np.random.default_rng(seed)
     observations, expert_observations, labels, workspaces, scores = [], [], [], [], []
@@ -126,7 +132,7 @@ def record_round(env: Any, expert: Any, learner: Any | None, episodes: int, seed
                 policy.reset(seed + k)
         done = False
         while not done:
-            seen = expert_observation(env)
+            seen = expert_observation(env) if privileged else obs
             label = np.asarray(expert(seen), dtype=np.float32)
             observations.append(obs.astype(np.float32))
             expert_observations.append(seen.astype(np.float32))
@@ -156,7 +162,7 @@ def clone(model: Any, data: dict[str, np.ndarray], epochs: int, batch_size: int,
     x = torch.as_tensor(data["observations"], dtype=torch.float32)
     if isinstance(actor, PointerActor):
         targets = {k: torch.as_tensor(v) for k, v in pointer_targets(
-            actor, data["expert_observations"], data["labels"], data["observations"], data["workspaces"]).items()}
+            actor, data["observations"], data["labels"], data["workspaces"]).items()}
 
         def objective(batch: torch.Tensor) -> torch.Tensor:
             return pointer_loss(actor, x[batch], {k: v[batch] for k, v in targets.items()})
@@ -228,7 +234,7 @@ def train_policy(config: ImitationConfig, progress: bool = True) -> dict[str, An
             started = time.process_time()
             episodes = config.demo_episodes if r == 0 else config.round_episodes
             data = record_round(env, expert, None if r == 0 else learner, episodes, 1000 * (r + 1) + config.seed,
-                                config.beta ** r)
+                                config.beta ** r, privileged=config.expert == "oracle")
             data["cpu_s"] = np.asarray(time.process_time() - started)
             np.savez(part.with_suffix(".tmp.npz"), **data)  # type: ignore[arg-type]
             os.replace(part.with_suffix(".tmp.npz"), part)

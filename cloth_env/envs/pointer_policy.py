@@ -21,8 +21,8 @@ shared MLP on each vertex's embedding and the context, gives every gripper a pic
 picks the vertex of the highest. The **place head** reads each vertex beside the picked one (both embeddings, the
 move between them, their template coordinates' differences and sums) and gives a place logit and a place offset
 (2, in sides); the action places at the vertex of the highest place logit (``place_anchor="vertex"``) or at the
-picked vertex (``"picked"``) plus that vertex's offset. `pointer_loss` trains it: cross-entropy on the oracle's
-vertices, which `pointer_targets` reads off the oracle's actions on the true mesh, and L1 on its offset. The
+picked vertex (``"picked"``) plus that vertex's offset. `pointer_loss` trains it: cross-entropy on the vertices of
+the learner's mesh where the oracle picked and placed (`pointer_targets`), and L1 on its offset. The
 action's map (an argmax) is not differentiable, and does not need to be.
 
 `PointerPolicy` is TD3's policy with this actor, so a model saved by ``TD3.save`` loads with ``TD3.load`` (the
@@ -258,18 +258,25 @@ class PointerPolicy(TD3Policy):
         return {**super()._get_constructor_parameters(), "pointer": self.pointer}
 
 
-def pointer_targets(actor: PointerActor, expert_obs: np.ndarray, labels: np.ndarray, learner_obs: np.ndarray,
-                    workspaces: np.ndarray) -> dict[str, np.ndarray]:
-    """The oracle's choices behind its actions: ``pick (N, G)`` and ``place (N, G)`` vertex indices and the
-    place ``offset (N, G, 2)`` in sides of the learner's mesh, read off ``labels (N, A)`` (in [-1, 1], times
-    ``workspaces (N,)`` m) on the true meshes of ``expert_obs (N, D)``; ``learner_obs (N, D)`` gives the side."""
+def pointer_targets(actor: PointerActor, obs: np.ndarray, labels: np.ndarray, workspaces: np.ndarray,
+                    buried: float = 0.02) -> dict[str, np.ndarray]:
+    """The oracle's actions as the pointer actor's choices on the learner's meshes: ``pick (N, G)`` and
+    ``place (N, G)`` vertex indices and the place ``offset (N, G, 2)`` in sides.
+
+    ``labels (N, A)`` are the oracle's actions (in [-1, 1], times ``workspaces (N,)`` m), ``obs (N, D)`` the
+    learner's observations. A pick is the learner's vertex nearest the oracle's pick point in xy, a vertex that a
+    grasp would not take (something higher within the grasp radius) counting ``buried`` m farther; a place
+    anchored on a vertex is the vertex nearest the oracle's place point. Indices are the learner's own, not the
+    true mesh's: an estimate may label a square cloth turned or mirrored, and the oracle's choice is a point on
+    the table, wherever the estimate's labels put it."""
     g = actor.grippers
-    true = torch.as_tensor(expert_obs[:, :actor.mesh_size], dtype=torch.float32).reshape(len(labels), -1, 3)
-    xy = true[..., :2].numpy()
     with torch.no_grad():
-        side = actor.split(torch.as_tensor(learner_obs, dtype=torch.float32))[2].numpy()
+        mesh, _, side_t = actor.split(torch.as_tensor(obs, dtype=torch.float32))
+        covered = ~top_mask(mesh, actor.grasp_share * side_t)
+    xy, side = mesh[..., :2].numpy().astype(np.float64), side_t.numpy().astype(np.float64)
     points = np.asarray(labels, dtype=np.float64).reshape(len(labels), -1, g, 2) * workspaces[:, None, None, None]
-    pick = np.linalg.norm(xy[:, None] - points[:, 0, :, None], axis=-1).argmin(axis=-1)  # (N, G)
+    distance = np.linalg.norm(xy[:, None] - points[:, 0, :, None], axis=-1)  # (N, G, V)
+    pick = (distance + buried * covered.numpy()[:, None]).argmin(axis=-1)
     if not actor.places:
         return {"pick": pick, "place": pick, "offset": np.zeros((len(labels), g, 2), np.float32)}
     place_xy = points[:, 1]

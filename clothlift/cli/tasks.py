@@ -142,7 +142,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_rollout)
 
-    from cloth_env.envs.imitation import LEARNED_OBS_MODES, METHODS, PLACE_ANCHORS, POLICIES, ImitationConfig
+    from cloth_env.envs.imitation import EXPERTS, LEARNED_OBS_MODES, METHODS, PLACE_ANCHORS, POLICIES, ImitationConfig
 
     p = sub.add_parser("train-policy", help="imitate a task's oracle on estimated meshes: demonstrations, behaviour "
                                             "cloning and DAgger rounds into an SB3 model (resumable)",
@@ -150,7 +150,7 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     widths = {"type": int, "nargs": "+"}
     names = add_field_flags(p, ImitationConfig, custom={
         "env": {"choices": task_ids()}, "obs_mode": {"choices": LEARNED_OBS_MODES}, "method": {"choices": METHODS},
-        "policy": {"choices": POLICIES}, "place_anchor": {"choices": PLACE_ANCHORS},
+        "policy": {"choices": POLICIES}, "place_anchor": {"choices": PLACE_ANCHORS}, "expert": {"choices": EXPERTS},
         "net_arch": widths, "critic_arch": widths,
         "env_kwargs": {"type": lambda t: json.loads(json_object(t)), "metavar": "JSON"}})
     p.add_argument("--json", action="store_true", help="print the last round's figures as JSON")

@@ -68,6 +68,8 @@ def test_bad_settings_and_a_missing_learned_policy_are_one_clear_error(lift_kwar
         ImitationConfig(obs_mode="mesh_true")
     with pytest.raises(ValueError, match="method"):
         ImitationConfig(method="gail")
+    with pytest.raises(ValueError, match="expert in"):
+        ImitationConfig(expert="human")
     env = gym.make("ClothFold-v0", obs_mode="mesh_estimated", **{k: v for k, v in lift_kwargs.items()
                                                                  if k not in ("action_mode",)})
     with pytest.raises(FileNotFoundError, match="clothlift train-policy --env ClothFold-v0"):
@@ -136,13 +138,16 @@ def test_the_oracles_fold_actions_are_vertices_and_offsets_the_pointer_actor_can
     model = TD3(PointerPolicy, env, policy_kwargs={"net_arch": {"pi": [8], "qf": [8]},
                                                    "pointer": {**pointer_layout(env, "vertex"), "width": 8}})
     actor = model.actor
-    targets = pointer_targets(actor, obs[None], label[None], obs[None], np.array([env.unwrapped.action.workspace]))
+    targets = pointer_targets(actor, obs[None], label[None], np.array([env.unwrapped.action.workspace]))
     mesh, _, side = actor.split(torch.as_tensor(obs[None]))
     xy = mesh[0, :, :2].numpy()
     picks = xy[targets["pick"][0]]
     places = xy[targets["place"][0]] + targets["offset"][0] * float(side[0])
     rebuilt = np.concatenate([picks.ravel(), places.ravel()]) / (actor.workspace_share * float(side[0]))
-    np.testing.assert_allclose(rebuilt, label, atol=1e-4)
+    # a pick is the vertex a grasp there takes (within the grasp radius); a place is exact
+    radius = env.unwrapped.sim.cloth.grasp_radius / env.unwrapped.action.workspace
+    np.testing.assert_allclose(rebuilt[:4], label[:4], atol=radius)
+    np.testing.assert_allclose(rebuilt[4:], label[4:], atol=1e-4)
     action = model.predict(obs, deterministic=True)[0]
     assert action.shape == (8,) and env.action_space.contains(action.astype(np.float32))
     env.close()
@@ -157,6 +162,7 @@ def test_a_pointer_policy_is_cloned_saved_and_loaded_with_sb3s_own_load(fold_kwa
 
     kwargs = fold_kwargs
     config = ImitationConfig(env="ClothFold-v0", obs_mode="mesh_estimated", method="bc", policy="pointer",
+                             expert="scripted",
                              out=str(tmp_path / "run"), demo_episodes=1, epochs=300, lr=1e-2, net_arch=(16,),
                              eval_episodes=0, env_kwargs=kwargs)
     first = train_policy(config, progress=False)
@@ -168,14 +174,16 @@ def test_a_pointer_policy_is_cloned_saved_and_loaded_with_sb3s_own_load(fold_kwa
     np.testing.assert_allclose(make_policy(str(tmp_path / "run" / "model.zip"), env)(obs),
                                model.predict(obs, deterministic=True)[0], atol=1e-6)
     env.close()
-    # fitted to its two labels, the cloned actor points at the oracle's vertices on the demonstration's states
+    # fitted to its two labels, the cloned actor points at the expert's vertices on the demonstration's states,
+    # which the scripted expert chose reading the learner's own observation
+    with np.load(tmp_path / "run" / "round_0.npz") as data:
+        np.testing.assert_array_equal(data["expert_observations"], data["observations"])
     import torch
 
     from cloth_env.envs.pointer_policy import pointer_targets
 
     with np.load(tmp_path / "run" / "round_0.npz") as data:
-        targets = pointer_targets(model.actor, data["expert_observations"], data["labels"], data["observations"],
-                                  data["workspaces"])
+        targets = pointer_targets(model.actor, data["observations"], data["labels"], data["workspaces"])
         with torch.no_grad():
             encoded = model.actor.encode(torch.as_tensor(data["observations"]))
             pick_logits = model.actor.pick_logits(encoded)
