@@ -124,10 +124,12 @@ class PointerActor(BasePolicy):
     `encode`, `pick_logits` and `place_heads` give what the loss reads; the place head reads the picked vertex.
     """
 
-    FEATURES = 14
-    """Per-vertex inputs: position (2) and height (1), template u, v (2), flat-fit move (2) and its length (1),
-    grasp-taken (1), a constant (1), position along and across the goal direction (2), and how the goal lies on
-    the grid (|goal . u|, |goal . v|, 2); then the goal entries."""
+    FEATURES = 10
+    """Per-vertex inputs of every task: position (2) and height (1), template u, v (2), flat-fit move (2) and its
+    length (1), grasp-taken (1), a constant (1)."""
+    GOAL_FEATURES = 6
+    """Per-vertex inputs of a task with a goal direction, before the goal entries: position along and across it
+    (2) and how it lies on the grid (its |cosine| with the rows, the columns and both diagonals, 4)."""
     PAIR_FEATURES = 7
     """Per-vertex inputs of the place head beside the picked vertex's: the move from the picked vertex (2) and its
     length (1), the template's u, v differences (2) and sums (2: a mirror image's partner sums to zero)."""
@@ -152,7 +154,8 @@ class PointerActor(BasePolicy):
             return nn.Sequential(nn.Linear(inputs, width), nn.ReLU(), nn.Linear(width, width), nn.ReLU(),
                                  nn.Linear(width, outputs))
 
-        self.embed = nn.Sequential(nn.Linear(self.FEATURES + goal_dim, width), nn.ReLU(),
+        inputs = self.FEATURES + (self.GOAL_FEATURES + goal_dim if goal_dim else 0)
+        self.embed = nn.Sequential(nn.Linear(inputs, width), nn.ReLU(),
                                    nn.Linear(width, width), nn.ReLU())
         context = 2 * width + goal_dim
         self.pick_head = mlp(width + context, grippers)
@@ -171,7 +174,7 @@ class PointerActor(BasePolicy):
         return mesh, obs[:, self.goal_slice[0]:self.goal_slice[1]], mesh_sides(mesh, self.grid_n)
 
     def vertex_features(self, mesh: torch.Tensor, goal: torch.Tensor, side: torch.Tensor) -> torch.Tensor:
-        """``(B, V, FEATURES + goal_dim)`` inputs of every vertex (the module docstring)."""
+        """``(B, V, F)`` inputs of every vertex: `FEATURES`, then with a goal `GOAL_FEATURES` and its entries."""
         with torch.no_grad():
             b, v, _ = mesh.shape
             s = side[:, None, None]
@@ -181,14 +184,15 @@ class PointerActor(BasePolicy):
             move = flat_fit_moves(mesh, side)
             top = top_mask(mesh, self.grasp_share * side).to(mesh)[..., None]
             one = torch.ones_like(z)
-            if goal.shape[1] == 2:
+            parts = [xy, 10 * z, uv, move, move.norm(dim=-1, keepdim=True), top, one]
+            if goal.shape[1]:
                 across = torch.stack([-goal[:, 1], goal[:, 0]], dim=1)
                 along = torch.stack([(xy * goal[:, None]).sum(-1), (xy * across[:, None]).sum(-1)], dim=-1)
-                lies = (_axes(mesh, self.grid_n) @ goal[..., None]).abs()[..., 0]  # (B, 2)
-            else:
-                along, lies = torch.zeros_like(xy), torch.zeros(b, 2).to(mesh)
-            parts = [xy, 10 * z, uv, move, move.norm(dim=-1, keepdim=True), top, one, along,
-                     lies[:, None].expand(-1, v, -1), goal[:, None, :].expand(-1, v, -1)]
+                axes = _axes(mesh, self.grid_n)
+                u, w = axes[:, :1], axes[:, 1:]
+                lines = torch.cat([u, w, (u + w) / 2 ** 0.5, (u - w) / 2 ** 0.5], dim=1)  # rows, columns, diagonals
+                lies = (lines @ goal[..., None]).abs()[..., 0]
+                parts += [along, lies[:, None].expand(-1, v, -1), goal[:, None, :].expand(-1, v, -1)]
             return torch.cat(parts, dim=-1)
 
     def encode(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
