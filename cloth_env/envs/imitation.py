@@ -282,7 +282,7 @@ def _write_curve(out: Path, curve: list[dict[str, Any]]) -> None:
     if "eval_mean_final_score" in curve[-1]:
         ax.plot(rounds, [float(row.get("eval_mean_final_score", np.nan)) for row in curve], "s-",
                 label="evaluation set")
-    ax.set_xlabel("round (0: the oracle's demonstrations)")
+    ax.set_xlabel("round (0: the expert's demonstrations)")
     ax.set_ylabel("mean final score")
     ax.legend()
     fig.tight_layout()

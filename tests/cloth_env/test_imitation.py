@@ -72,8 +72,25 @@ def test_bad_settings_and_a_missing_learned_policy_are_one_clear_error(lift_kwar
         ImitationConfig(expert="human")
     env = gym.make("ClothFold-v0", obs_mode="mesh_estimated", **{k: v for k, v in lift_kwargs.items()
                                                                  if k not in ("action_mode",)})
-    with pytest.raises(FileNotFoundError, match="clothlift train-policy --env ClothFold-v0"):
+    with pytest.raises(FileNotFoundError, match="no learned policy is shipped for ClothFold-v0 on mesh_estimated"):
         make_policy("learned", env)
+    env.close()
+
+
+@pytest.mark.parametrize("env_id, obs_mode", [("ClothFlatten-v0", "mesh_estimated"), ("ClothFold-v0", "mesh_tracked")])
+def test_the_shipped_pointer_policies_load_by_name_and_act_on_their_observation_mode(env_id, obs_mode):
+    from stable_baselines3 import TD3
+
+    from cloth_env.envs.pointer_policy import PointerActor
+    from cloth_env.envs.policies import learned_obs_mode, learned_policy_path, make_policy
+
+    assert learned_obs_mode(env_id) == obs_mode
+    env = gym.make(env_id, obs_mode=obs_mode, start_states="eval")
+    obs, _ = env.reset(seed=0, options={"start_index": 0})
+    action = make_policy("learned", env)(obs)
+    assert action.shape == env.action_space.shape and env.action_space.contains(action.astype(np.float32))
+    assert isinstance(TD3.load(learned_policy_path(env), device="cpu").actor, PointerActor)  # SB3's own load
+    assert learned_policy_path(env).stat().st_size < 5e6
     env.close()
 
 
