@@ -3,14 +3,16 @@
 The **oracle** is the task's scripted policy reading the simulator's true mesh: `expert_observation` is the
 observation the environment would give on ``mesh_true`` (the same layout as the learner's mesh modes, the true
 vertices in place of the estimate), so the oracle can label any state a learner reaches, while the learner reads
-only what a robot would have (``mesh_estimated`` or ``mesh_tracked``).
+only what a robot would have (``mesh_estimated`` or ``mesh_tracked``). The **expert** that labels is the oracle
+(``expert="oracle"``) or the same scripted policy on the learner's own observation (``expert="scripted"``), whose
+choices the learner can tell from what it reads.
 
-`train_policy` runs rounds: round 0 records the oracle's own episodes (the demonstrations); each later round
-(``method="dagger"``) lets the learner act, the oracle acting instead with probability ``beta ** round``, and
-records the oracle's action for every state visited (Ross et al. 2011). After each round the learner, the actor of
+`train_policy` runs rounds: round 0 records the expert's own episodes (the demonstrations); each later round
+(``method="dagger"``) lets the learner act, the expert acting instead with probability ``beta ** round``, and
+records the expert's action for every state visited (Ross et al. 2011). After each round the learner, the actor of
 an SB3 TD3 model (deterministic, ``Box(-1, 1)`` actions), is fitted to all the labels so far (behaviour cloning):
 SB3's MLP actor by mean squared error on the actions (``policy="mlp"``), or the vertex-pointer actor on the
-oracle's vertices and offsets (``policy="pointer"``, `cloth_env.envs.pointer_policy`). It is saved as an SB3
+expert's vertices and offsets (``policy="pointer"``, `cloth_env.envs.pointer_policy`). It is saved as an SB3
 ``model.zip`` (``TD3.load`` reads it) with ``model.json`` beside it (`cloth_env.envs.policies.info_path`: the
 task, observation mode and action mode it was made for, which `cloth_env.envs.policies.check_policy_file` holds a
 user's environment to), and evaluated on the task's evaluation set. A round's labels are saved as it ends
@@ -30,6 +32,7 @@ from typing import Any
 import numpy as np
 
 METHODS = ("bc", "dagger")
+"""Imitation methods: behaviour cloning on the demonstrations alone, or DAgger rounds after them."""
 POLICIES = ("mlp", "pointer")
 """Learner networks: SB3's MLP actor on the raw observation, or the vertex-pointer actor
 (`cloth_env.envs.pointer_policy`)."""
@@ -38,7 +41,6 @@ EXPERTS = ("oracle", "scripted")
 PLACE_ANCHORS = ("vertex", "picked")
 """Where the pointer actor measures a place from: a chosen vertex (a fold lays a corner on its partner) or the
 picked vertex (a flatten drags it)."""
-"""Imitation methods: behaviour cloning on the demonstrations alone, or DAgger rounds after them."""
 LEARNED_OBS_MODES = ("mesh_estimated", "mesh_tracked")
 """The observation modes a learner reads (a robot's: the oracle reads the true mesh)."""
 
@@ -147,10 +149,10 @@ def record_round(env: Any, expert: Any, learner: Any | None, episodes: int, seed
 
 
 def clone(model: Any, data: dict[str, np.ndarray], epochs: int, batch_size: int, lr: float, seed: int) -> float:
-    """Fit the actor of the SB3 TD3 ``model`` to the oracle's labels in ``data`` (`record_round`'s arrays, the
+    """Fit the actor of the SB3 TD3 ``model`` to the expert's labels in ``data`` (`record_round`'s arrays, the
     rounds so far concatenated) by Adam; its target actor takes the weights. SB3's MLP actor regresses the
     actions ``(N, act)`` in [-1, 1] at the ``observations (N, obs)`` by mean squared error; the pointer actor
-    learns the oracle's vertices and offsets (`cloth_env.envs.pointer_policy.pointer_loss`). Returns the last
+    learns the expert's vertices and offsets (`cloth_env.envs.pointer_policy.pointer_loss`). Returns the last
     epoch's mean loss."""
     import torch
 
