@@ -41,17 +41,14 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
-from cloth_env.envs.imitation import PLACE_ANCHORS
-
 
 def pointer_layout(env: Any, place_anchor: str) -> dict[str, Any]:
     """The keywords of `PointerActor` for ``env`` (a task with a mesh observation and pick actions): where the mesh
-    and the goal sit in the observation, the grid, the grippers and how the action scales with the cloth."""
+    and the goal sit in the observation, the grid, the grippers and how the action scales with the cloth.
+    ``place_anchor``: one of `cloth_env.envs.imitation.PLACE_ANCHORS` (``"vertex"`` or ``"picked"``)."""
     task = env.unwrapped
     if not task.observation.mesh:
         raise ValueError(f"the pointer policy reads a mesh: it needs a mesh obs_mode, got {task.obs_mode!r}")
-    if place_anchor not in PLACE_ANCHORS:
-        raise ValueError(f"place_anchor must be one of {PLACE_ANCHORS}, got {place_anchor!r}")
     action = task.action
     grippers = int(getattr(action, "grippers", 1))
     dim = int(np.prod(env.action_space.shape))
