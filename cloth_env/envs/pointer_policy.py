@@ -273,7 +273,9 @@ def pointer_targets(actor: PointerActor, obs: np.ndarray, labels: np.ndarray, wo
     g = actor.grippers
     with torch.no_grad():
         mesh, _, side_t = actor.split(torch.as_tensor(obs, dtype=torch.float32))
-        covered = ~top_mask(mesh, actor.grasp_share * side_t)
+        radius = actor.grasp_share * side_t
+        covered = torch.cat([~top_mask(mesh[i:i + 256], radius[i:i + 256])  # (256, V, V) at a time, not (N, V, V)
+                             for i in range(0, len(mesh), 256)])
     xy, side = mesh[..., :2].numpy().astype(np.float64), side_t.numpy().astype(np.float64)
     points = np.asarray(labels, dtype=np.float64).reshape(len(labels), -1, g, 2) * workspaces[:, None, None, None]
     distance = np.linalg.norm(xy[:, None] - points[:, 0, :, None], axis=-1)  # (N, G, V)

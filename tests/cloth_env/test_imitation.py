@@ -177,29 +177,26 @@ def test_a_pointer_policy_is_cloned_saved_and_loaded_with_sb3s_own_load(fold_kwa
     from cloth_env.envs.pointer_policy import PointerActor
     from cloth_env.envs.policies import make_policy
 
-    kwargs = fold_kwargs
     config = ImitationConfig(env="ClothFold-v0", obs_mode="mesh_estimated", method="bc", policy="pointer",
-                             expert="scripted",
-                             out=str(tmp_path / "run"), demo_episodes=1, epochs=300, lr=1e-2, net_arch=(16,),
-                             eval_episodes=0, env_kwargs=kwargs)
+                             expert="scripted", out=str(tmp_path / "run"), demo_episodes=1, epochs=300, lr=1e-2,
+                             net_arch=(16,), eval_episodes=0, env_kwargs=fold_kwargs)
     first = train_policy(config, progress=False)
     assert first["samples"] == 2 and first["cpu_hours"] > 0
     model = TD3.load(tmp_path / "run" / "model.zip", device="cpu")
     assert isinstance(model.actor, PointerActor)
-    env = gym.make("ClothFold-v0", obs_mode="mesh_estimated", **kwargs)
+    env = gym.make("ClothFold-v0", obs_mode="mesh_estimated", **fold_kwargs)
     obs, _ = env.reset(seed=1000)
     np.testing.assert_allclose(make_policy(str(tmp_path / "run" / "model.zip"), env)(obs),
                                model.predict(obs, deterministic=True)[0], atol=1e-6)
     env.close()
     # fitted to its two labels, the cloned actor points at the expert's vertices on the demonstration's states,
     # which the scripted expert chose reading the learner's own observation
-    with np.load(tmp_path / "run" / "round_0.npz") as data:
-        np.testing.assert_array_equal(data["expert_observations"], data["observations"])
     import torch
 
     from cloth_env.envs.pointer_policy import pointer_targets
 
     with np.load(tmp_path / "run" / "round_0.npz") as data:
+        np.testing.assert_array_equal(data["expert_observations"], data["observations"])
         targets = pointer_targets(model.actor, data["observations"], data["labels"], data["workspaces"])
         with torch.no_grad():
             encoded = model.actor.encode(torch.as_tensor(data["observations"]))
