@@ -23,7 +23,8 @@ import torch
 from stable_baselines3 import TD3
 
 import cloth_env  # noqa: F401  (registers the tasks)
-from cloth_env.envs.pointer_policy import PointerPolicy, pointer_layout, pointer_loss, pointer_targets
+from cloth_env.envs.imitation import clone
+from cloth_env.envs.pointer_policy import PointerPolicy, pointer_layout, pointer_targets
 from cloth_env.envs.policies import make_policy
 
 
@@ -61,18 +62,10 @@ def main() -> None:
     x = torch.as_tensor(data["observations"], dtype=torch.float32)
     targets = {k: torch.as_tensor(v) for k, v in pointer_targets(actor, data["observations"], data["labels"],
                                                                  data["workspaces"]).items()}
-    order = torch.as_tensor(np.random.default_rng(0).permutation(len(x)))
-    test, train = order[:len(x) // 5], order[len(x) // 5:]
-    optimiser = torch.optim.Adam(actor.parameters(), lr=args.lr)
+    order = np.random.default_rng(0).permutation(len(x))
+    test, train = torch.as_tensor(order[:len(x) // 5]), order[len(x) // 5:]
     started = time.perf_counter()
-    for _ in range(args.epochs):
-        shuffled = train[torch.randperm(len(train))]
-        for i in range(0, len(shuffled), 64):
-            batch = shuffled[i:i + 64]
-            loss = pointer_loss(actor, x[batch], {k: v[batch] for k, v in targets.items()})
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
+    clone(model, {key: value[train] for key, value in data.items()}, args.epochs, 64, args.lr, seed=0)
     with torch.no_grad():
         encoded = actor.encode(x[test])
         picks = actor.pick_logits(encoded).argmax(-1)
