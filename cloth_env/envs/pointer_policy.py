@@ -113,6 +113,12 @@ def _axes(mesh: torch.Tensor, grid_n: int) -> torch.Tensor:
     return axes / axes.norm(dim=-1, keepdim=True).clamp_min(1e-9)
 
 
+def vertex_offsets(offsets: torch.Tensor, place: torch.Tensor) -> torch.Tensor:
+    """``(B, G, 2)``: of ``offsets (B, G, V, 2)`` (`PointerActor.place_heads`'), each gripper's at vertex
+    ``place (B, G)``."""
+    return torch.gather(offsets, 2, place[..., None, None].expand(-1, -1, 1, 2))[:, :, 0]
+
+
 class PointerActor(BasePolicy):
     """TD3 actor choosing vertices of the observed mesh (the module docstring).
 
@@ -226,19 +232,33 @@ class PointerActor(BasePolicy):
             offsets.append(out[..., 1:])
         return torch.stack(logits, dim=1), torch.stack(offsets, dim=1)
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        encoded = self.encode(obs)
+    def greedy(self, encoded: tuple[torch.Tensor, ...]) -> dict[str, torch.Tensor]:
+        """The actor's own choices (``encoded``: `encode`'s): ``pick (B, G)`` and ``place (B, G)`` vertices, each
+        of the highest logit (the place the picked vertex when anchored there), and the place ``offset (B, G, 2)``
+        (sides) of the place vertex."""
+        pick = self.pick_logits(encoded).argmax(dim=-1)
+        if not self.places:
+            return {"pick": pick, "place": pick, "offset": torch.zeros(*pick.shape, 2)}
+        place_logits, offsets = self.place_heads(encoded, pick)
+        place = pick if self.place_anchor == "picked" else place_logits.argmax(dim=-1)
+        return {"pick": pick, "place": place, "offset": vertex_offsets(offsets, place)}
+
+    def action_of(self, encoded: tuple[torch.Tensor, ...], choice: dict[str, torch.Tensor]) -> torch.Tensor:
+        """``(B, A)`` actions in [-1, 1] of the vertices and offset of ``choice`` (`greedy`'s keys) on the mesh
+        of ``encoded``: every gripper's pick x, y, then every gripper's place x, y (the place vertex plus the
+        offset), divided by the pick workspace."""
         mesh, side = encoded[0], encoded[1]
         xy = mesh[..., :2]
-        i = self.pick_logits(encoded).argmax(dim=-1)  # (B, G)
-        parts = [torch.gather(xy, 1, i[..., None].expand(-1, -1, 2))]
+        parts = [torch.gather(xy, 1, choice["pick"][..., None].expand(-1, -1, 2))]
         if self.places:
-            place_logits, offsets = self.place_heads(encoded, i)
-            j = i if self.place_anchor == "picked" else place_logits.argmax(dim=-1)
-            offset = torch.gather(offsets, 2, j[..., None, None].expand(-1, -1, 1, 2))[:, :, 0]
-            parts.append(torch.gather(xy, 1, j[..., None].expand(-1, -1, 2)) + offset * side[:, None, None])
+            anchor = torch.gather(xy, 1, choice["place"][..., None].expand(-1, -1, 2))
+            parts.append(anchor + choice["offset"] * side[:, None, None])
         workspace = (self.workspace_share * side)[:, None]
-        return torch.cat([p.reshape(len(obs), -1) for p in parts], dim=1).div(workspace).clamp(-1.0, 1.0)
+        return torch.cat([p.reshape(len(xy), -1) for p in parts], dim=1).div(workspace).clamp(-1.0, 1.0)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        encoded = self.encode(obs)
+        return self.action_of(encoded, self.greedy(encoded))
 
     def _predict(self, observation: Any, deterministic: bool = False) -> torch.Tensor:
         return self(observation)
@@ -302,7 +322,6 @@ def pointer_loss(actor: PointerActor, obs: torch.Tensor, targets: dict[str, torc
         place_logits, offsets = actor.place_heads(encoded, targets["pick"])
         if actor.place_anchor == "vertex":
             loss = loss + ce(place_logits.flatten(0, 1), targets["place"].flatten())
-        index = targets["place"][..., None, None].expand(-1, -1, 1, 2)
-        predicted = torch.gather(offsets, 2, index)[:, :, 0]
+        predicted = vertex_offsets(offsets, targets["place"])
         loss = loss + offset_weight * (predicted - targets["offset"]).abs().mean()
     return loss

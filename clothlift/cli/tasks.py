@@ -80,6 +80,15 @@ def _train_policy(args: argparse.Namespace) -> int:
     return 0
 
 
+def _finetune_policy(args: argparse.Namespace) -> int:
+    from cloth_env.envs.finetune import FinetuneConfig, finetune_policy
+
+    result = finetune_policy(FinetuneConfig(**fields_of(args, args.config_fields)), progress=not args.no_progress)
+    print(json.dumps(result) if args.json else f"fine-tuned policy: {result['model']} (iteration "
+          f"{result['iteration'] + 1}, mean sampled score {result['mean_score']:.3f})")
+    return 0
+
+
 def _calibrate(args: argparse.Namespace) -> int:
     from cloth_env.envs.calibrate import measure_cap
 
@@ -156,6 +165,18 @@ def add_subcommands(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print the last round's figures as JSON")
     p.add_argument("--no-progress", action="store_true", help="no progress bar or per-round lines")
     p.set_defaults(func=_train_policy, config_fields=names)
+
+    from cloth_env.envs.finetune import FinetuneConfig
+
+    p = sub.add_parser("finetune-policy", help="RL fine-tuning of a cloned pointer policy: PPO on its vertex choices "
+                                               "with a KL penalty to the clone (resumable)",
+                       formatter_class=HelpFormatter)
+    names = add_field_flags(p, FinetuneConfig, custom={
+        "env": {"choices": task_ids()}, "obs_mode": {"choices": LEARNED_OBS_MODES},
+        "env_kwargs": {"type": lambda t: json.loads(json_object(t)), "metavar": "JSON"}})
+    p.add_argument("--json", action="store_true", help="print the last iteration's figures as JSON")
+    p.add_argument("--no-progress", action="store_true", help="no per-iteration lines")
+    p.set_defaults(func=_finetune_policy, config_fields=names)
 
     p = sub.add_parser("calibrate", help="ClothLift-v0's height cap: the share of start states one grasp of the "
                                          "centre (or a corner) lifts whole, one JSON line a cap")
