@@ -58,7 +58,7 @@ class FinetuneConfig:
     """Adam learning rate."""
     clip: float = 0.2
     """PPO's clip of the probability ratio."""
-    kl_weight: float = 0.05
+    kl_weight: float = 0.1
     """Weight of the KL divergence from the cloned policy (per step, nats)."""
     temperature: float = 1.0
     """The logits' divisor in the sampled policy (above 1: more exploration than the clone's own softmax)."""
@@ -269,9 +269,10 @@ def finetune_policy(config: FinetuneConfig, progress: bool = True) -> dict[str, 
                           "kl": float(kl.mean().detach()), "loss": float(loss.detach()),
                           "cpu_hours": cpu_seconds / 3600})
             model.save(out / "model.zip")
+            made_from = config.init or f"shipped {Path(init).name}"
             info_path(out / "model.zip").write_text(json.dumps(policy_info(
-                env, method="ppo", policy="pointer", init=init, iterations=it + 1, episodes=curve[-1]["episodes"]),
-                indent=1))
+                env, method="ppo", policy="pointer", init=made_from, iterations=it + 1,
+                episodes=curve[-1]["episodes"]), indent=1))
             torch.save({"actor": actor.state_dict(), "optimiser": optimiser.state_dict(), "curve": curve},
                        checkpoint.with_suffix(".tmp"))
             os.replace(checkpoint.with_suffix(".tmp"), checkpoint)
