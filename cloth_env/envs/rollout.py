@@ -57,10 +57,21 @@ def _job(job: tuple[int, int]) -> dict[str, Any]:
 
 def run_settings(env_id: str, policy: str, obs_mode: str, seed: int, env_kwargs: dict[str, Any]) -> dict[str, Any]:
     """What makes a run's episodes comparable, as its record's first line holds it: the task, policy, observation
-    mode, seed and ``env_kwargs``, and for ``mesh_estimated`` the ``weights_sha256`` of the estimator checkpoint
-    the observations come from (``env_kwargs["checkpoint"]`` or the shipped GAT), as ``estimator``."""
+    mode, seed and ``env_kwargs``, for ``mesh_estimated`` the ``weights_sha256`` of the estimator checkpoint
+    the observations come from (``env_kwargs["checkpoint"]`` or the shipped GAT), as ``estimator``, and for a
+    policy file (``learned``: the one shipped for the task and observation mode) the sha256 of its weights, as
+    ``policy_sha256``."""
     settings: dict[str, Any] = {"env": env_id, "policy": policy, "obs_mode": obs_mode, "seed": seed,
                                 "env_kwargs": env_kwargs}
+    if policy not in ("random", "scripted"):
+        import hashlib
+
+        from cloth_env.envs.policies import shipped_policies
+        from cloth_env.tasks import task_spec
+
+        path = shipped_policies() / f"{task_spec(env_id).name}_{obs_mode}.zip" if policy == "learned" else Path(policy)
+        if path.is_file():
+            settings["policy_sha256"] = hashlib.sha256(_policy_weights(path)).hexdigest()
     if obs_mode == "mesh_estimated":
         from estimator.inference.state_estimator import DEFAULT_CHECKPOINT
         from estimator.network.checkpoint import read_checkpoint_config
@@ -68,6 +79,18 @@ def run_settings(env_id: str, policy: str, obs_mode: str, seed: int, env_kwargs:
         doc = read_checkpoint_config(env_kwargs.get("checkpoint") or DEFAULT_CHECKPOINT)[1]
         settings["estimator"] = doc.get("weights_sha256")
     return settings
+
+
+def _policy_weights(path: Path) -> bytes:
+    """The bytes of a policy file's weights: an SB3 ``.zip``'s ``policy.pth`` (the same for the same weights,
+    where the zip's own bytes hold the time it was saved), else the whole file."""
+    import zipfile
+
+    if zipfile.is_zipfile(path):
+        with zipfile.ZipFile(path) as archive:
+            if "policy.pth" in archive.namelist():
+                return archive.read("policy.pth")
+    return path.read_bytes()
 
 
 def check_resumable(path: Path, recorded: dict[str, Any] | None, settings: dict[str, Any]) -> None:
@@ -82,6 +105,11 @@ def check_resumable(path: Path, recorded: dict[str, Any] | None, settings: dict[
         raise ValueError(f"{path} {which}, but this run's observations come from weights "
                          f"{str(settings['estimator'])[:12]}...: its episodes would mix two estimators; pass another "
                          "--out or delete it")
+    if "policy_sha256" in settings and recorded.get("policy_sha256") != settings["policy_sha256"]:
+        which = ("names no policy weights (recorded before runs named theirs)" if "policy_sha256" not in recorded
+                 else f"was run with the policy file of sha256 {str(recorded['policy_sha256'])[:12]}...")
+        raise ValueError(f"{path} {which}, but this run's policy file is {settings['policy_sha256'][:12]}...: its "
+                         "episodes would mix two policies; pass another --out or delete it")
     raise ValueError(f"{path} holds a run with other settings ({recorded}); pass another --out or delete it")
 
 

@@ -63,7 +63,7 @@ def test_the_sampled_policys_log_probability_and_kl_are_its_distributions(pointe
         pick = actor.pick_logits(encoded).log_softmax(-1)
         place_logits, offsets = actor.place_heads(encoded, choice["pick"])
         place = place_logits.log_softmax(-1)
-        expected = (torch.gather(pick, 2, choice["pick"][..., None]) + torch.gather(place, 2, choice["place"][..., None]))
+        expected = torch.gather(pick, 2, choice["pick"][..., None]) + torch.gather(place, 2, choice["place"][..., None])
         offset = ((choice["offset"] - vertex_offsets(offsets, choice["place"])) ** 2).sum((1, 2)) / (2 * 0.01 ** 2)
         torch.testing.assert_close(logp, expected[..., 0].sum(1) - offset)
         torch.testing.assert_close(kl, torch.zeros(2), atol=1e-5, rtol=0)  # the policy against itself

@@ -211,6 +211,30 @@ def test_a_rollout_on_estimated_meshes_does_not_resume_with_another_estimator(tm
     assert "estimator" not in run_settings("ClothFold-v0", "scripted", "mesh_true", 0, {})
 
 
+def test_a_rollout_of_a_policy_file_does_not_resume_with_other_weights(tmp_path):
+    import zipfile
+
+    from cloth_env.envs.rollout import check_resumable, run_settings
+
+    learned = run_settings("ClothFold-v0", "learned", "mesh_tracked", 0, {"start_states": "eval"})
+    assert len(learned["policy_sha256"]) == 64
+    assert "policy_sha256" not in run_settings("ClothFold-v0", "scripted", "mesh_true", 0, {})
+    path = tmp_path / "policy.zip"
+
+    def save(weights: bytes, when: bytes) -> dict:  # an SB3 file: the weights in policy.pth, beside the rest
+        with zipfile.ZipFile(path, "w") as archive:
+            archive.writestr("policy.pth", weights)
+            archive.writestr("system_info.txt", when)
+        return run_settings("ClothFold-v0", str(path), "mesh_true", 0, {})
+
+    recorded = save(b"weights", b"saved on one day")
+    check_resumable(tmp_path / "run.jsonl", recorded, save(b"weights", b"saved again later"))  # the same weights
+    with pytest.raises(ValueError, match="mix two policies"):
+        check_resumable(tmp_path / "run.jsonl", recorded, save(b"other weights", b"saved later"))
+    with pytest.raises(ValueError, match="names no policy weights"):
+        check_resumable(tmp_path / "run.jsonl", {k: v for k, v in learned.items() if k != "policy_sha256"}, learned)
+
+
 def test_rollout_resumes_and_summarises(tmp_path, task_kwargs):
     from cloth_env.envs.rollout import rollout
 
