@@ -84,23 +84,17 @@ class FinetuneConfig:
 def sample_choice(actor: Any, encoded: tuple[Any, ...], temperature: float, offset_std: float,
                   generator: Any) -> dict[str, Any]:
     """A draw of the stochastic policy (the module docstring) on ``encoded`` (`PointerActor.encode`'s): ``pick
-    (B, G)``, ``place (B, G)`` vertices and ``offset (B, G, 2)`` sides, like `PointerActor.greedy`'s."""
+    (B, G)``, ``place (B, G)`` vertices and ``offset (B, G, 2)`` sides, as `PointerActor.choose` gives them."""
     import torch
-
-    from cloth_env.envs.pointer_policy import vertex_offsets
 
     def draw(logits: torch.Tensor) -> torch.Tensor:
         probs = (logits / temperature).softmax(dim=-1)
         return torch.multinomial(probs.flatten(0, 1), 1, generator=generator).view(probs.shape[:2])
 
-    pick = draw(actor.pick_logits(encoded))
-    if not actor.places:
-        return {"pick": pick, "place": pick, "offset": torch.zeros(*pick.shape, 2)}
-    place_logits, offsets = actor.place_heads(encoded, pick)
-    place = pick if actor.place_anchor == "picked" else draw(place_logits)
-    mean = vertex_offsets(offsets, place)
-    return {"pick": pick, "place": place,
-            "offset": mean + offset_std * torch.randn(mean.shape, generator=generator)}
+    choice = actor.choose(encoded, draw)
+    if actor.places:
+        choice["offset"] = choice["offset"] + offset_std * torch.randn(choice["offset"].shape, generator=generator)
+    return choice
 
 
 def log_prob_and_kl(actor: Any, reference: Any, obs: Any, choice: dict[str, Any], temperature: float,

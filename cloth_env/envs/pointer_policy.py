@@ -31,6 +31,7 @@ class lives here, so ``cloth_env`` must be importable). The critics stay SB3's M
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -232,19 +233,21 @@ class PointerActor(BasePolicy):
             offsets.append(out[..., 1:])
         return torch.stack(logits, dim=1), torch.stack(offsets, dim=1)
 
-    def greedy(self, encoded: tuple[torch.Tensor, ...]) -> dict[str, torch.Tensor]:
-        """The actor's own choices (``encoded``: `encode`'s): ``pick (B, G)`` and ``place (B, G)`` vertices, each
-        of the highest logit (the place the picked vertex when anchored there), and the place ``offset (B, G, 2)``
-        (sides) of the place vertex."""
-        pick = self.pick_logits(encoded).argmax(dim=-1)
+    def choose(self, encoded: tuple[torch.Tensor, ...],
+               select: Callable[[torch.Tensor], torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
+        """The vertices the actor chooses on ``encoded`` (`encode`'s): ``pick (B, G)`` and ``place (B, G)``, each
+        ``select``-ed from its logits ``(B, G, V)`` (default: the highest; a draw for a stochastic policy), the place
+        the picked vertex when anchored there, and the place ``offset (B, G, 2)`` (sides) at the place vertex."""
+        select = select or (lambda logits: logits.argmax(dim=-1))
+        pick = select(self.pick_logits(encoded))
         if not self.places:
             return {"pick": pick, "place": pick, "offset": torch.zeros(*pick.shape, 2)}
         place_logits, offsets = self.place_heads(encoded, pick)
-        place = pick if self.place_anchor == "picked" else place_logits.argmax(dim=-1)
+        place = pick if self.place_anchor == "picked" else select(place_logits)
         return {"pick": pick, "place": place, "offset": vertex_offsets(offsets, place)}
 
     def action_of(self, encoded: tuple[torch.Tensor, ...], choice: dict[str, torch.Tensor]) -> torch.Tensor:
-        """``(B, A)`` actions in [-1, 1] of the vertices and offset of ``choice`` (`greedy`'s keys) on the mesh
+        """``(B, A)`` actions in [-1, 1] of the vertices and offset of ``choice`` (`choose`'s keys) on the mesh
         of ``encoded``: every gripper's pick x, y, then every gripper's place x, y (the place vertex plus the
         offset), divided by the pick workspace."""
         mesh, side = encoded[0], encoded[1]
@@ -258,7 +261,7 @@ class PointerActor(BasePolicy):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         encoded = self.encode(obs)
-        return self.action_of(encoded, self.greedy(encoded))
+        return self.action_of(encoded, self.choose(encoded))
 
     def _predict(self, observation: Any, deterministic: bool = False) -> torch.Tensor:
         return self(observation)

@@ -69,7 +69,7 @@ def test_the_sampled_policys_log_probability_and_kl_are_its_distributions(pointe
         torch.testing.assert_close(kl, torch.zeros(2), atol=1e-5, rtol=0)  # the policy against itself
         # a cold sampler is the greedy actor (an uncloned actor's logits differ by 1e-5: colder than that)
         cold = sample_choice(actor, encoded, 1e-9, 1e-9, torch.Generator().manual_seed(0))
-        greedy = actor.greedy(encoded)
+        greedy = actor.choose(encoded)
         torch.testing.assert_close(actor.action_of(encoded, cold), actor.action_of(encoded, greedy))
     assert choice["pick"].shape == (2, 2) and choice["offset"].shape == (2, 2, 2)
 
