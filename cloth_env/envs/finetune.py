@@ -197,8 +197,10 @@ def finetune_policy(config: FinetuneConfig, progress: bool = True) -> dict[str, 
 
     env = gym.make(config.env, obs_mode=config.obs_mode, **config.env_kwargs)
     init = config.init or str(learned_policy_path(env))
+    if not Path(init).is_file():
+        raise FileNotFoundError(f"no policy file {init}: pass --init the model.zip of a `clothlift train-policy "
+                                "--policy pointer` run")
     out = Path(config.out)
-    out.mkdir(parents=True, exist_ok=True)
     settings = out / "config.json"
     saved = json.loads(json.dumps({**asdict(config), "init": init}))
     free = ("iterations", "workers")  # a rerun may go on for more iterations, on any number of workers
@@ -210,6 +212,7 @@ def finetune_policy(config: FinetuneConfig, progress: bool = True) -> dict[str, 
     if not isinstance(model.actor, PointerActor):
         raise ValueError(f"{init} is not a pointer policy (clothlift train-policy --policy pointer): the "
                          "fine-tuning samples its vertex choices")
+    out.mkdir(parents=True, exist_ok=True)
     settings.write_text(json.dumps(saved, indent=1))
     torch.set_num_threads(1)
     torch.manual_seed(config.seed)

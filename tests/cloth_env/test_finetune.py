@@ -111,5 +111,9 @@ def test_finetuning_refuses_a_policy_that_is_no_pointer_and_bad_settings(fold_kw
     with pytest.raises(ValueError, match="is not a pointer policy"):
         finetune_policy(FinetuneConfig(env="ClothFold-v0", obs_mode="mesh_estimated", init=str(tmp_path / "mlp.zip"),
                                        out=str(tmp_path / "run"), env_kwargs=fold_kwargs), progress=False)
+    with pytest.raises(FileNotFoundError, match="no policy file"):
+        finetune_policy(FinetuneConfig(env="ClothFold-v0", obs_mode="mesh_estimated", init=str(tmp_path / "none.zip"),
+                                       out=str(tmp_path / "run"), env_kwargs=fold_kwargs), progress=False)
+    assert not (tmp_path / "run").exists()  # nothing written
     with pytest.raises(ValueError, match="group >= 2"):
         FinetuneConfig(group=1)
