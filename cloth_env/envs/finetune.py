@@ -5,10 +5,10 @@ does not reach it. The fine-tuning makes it a stochastic policy instead: each gr
 the softmax of its pick logits over ``temperature``, the place vertex (``place_anchor="vertex"``) from the place
 logits at the drawn pick the same way, and the place offset from a Gaussian of ``offset_std`` sides about the
 head's offset. Each iteration runs ``group`` episodes from each of ``starts`` start states (the same seed, so
-they differ only by the policy's draws) and scores every episode by its return (on the tasks, the final score).
-An episode's advantage is its return less its group's mean (the group is the baseline: no critic, as in
-REINFORCE with a leave-group baseline; Shao et al. 2024 normalise the same way), divided by the iteration's
-standard deviation, and every step of the episode takes it. The actor then takes ``epochs`` Adam steps of PPO's
+they differ only by the policy's draws) and scores every episode by its return (the fold's is its unclipped
+final score, the flatten's its gain in coverage). An episode's advantage is its return less its group's mean
+(the group is the baseline, so no critic is learned: the group-relative advantage of GRPO, Shao et al. 2024,
+here over the iteration's standard deviation rather than the group's), and every step of the episode takes it. The actor then takes ``epochs`` Adam steps of PPO's
 clipped surrogate (Schulman et al. 2017) on the iteration's steps plus ``kl_weight`` times the KL divergence from
 the cloned actor's distribution at the same states, which keeps the fine-tuned policy near the demonstrations'
 behaviour where the few episodes say nothing.
