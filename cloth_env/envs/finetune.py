@@ -8,10 +8,10 @@ head's offset. Each iteration runs ``group`` episodes from each of ``starts`` st
 they differ only by the policy's draws) and scores every episode by its return (the fold's is its unclipped
 final score, the flatten's its gain in coverage). An episode's advantage is its return less its group's mean
 (the group is the baseline, so no critic is learned: the group-relative advantage of GRPO, Shao et al. 2024,
-here over the iteration's standard deviation rather than the group's), and every step of the episode takes it. The actor then takes ``epochs`` Adam steps of PPO's
-clipped surrogate (Schulman et al. 2017) on the iteration's steps plus ``kl_weight`` times the KL divergence from
-the cloned actor's distribution at the same states, which keeps the fine-tuned policy near the demonstrations'
-behaviour where the few episodes say nothing.
+here over the iteration's standard deviation rather than the group's), and every step of the episode takes it.
+The actor then takes ``epochs`` Adam steps of PPO's clipped surrogate (Schulman et al. 2017) on the
+iteration's steps plus ``kl_weight`` times the KL divergence from the cloned actor's distribution at the same
+states, which keeps the fine-tuned policy near the demonstrations' behaviour where the few episodes say nothing.
 
 The saved ``model.zip`` is the same SB3 TD3 file as the clone's (``TD3.load`` reads it; it acts by the argmax, as
 the clone does); ``checkpoint.pt`` beside it holds the optimiser, the iteration and the curve, so an interrupted
