@@ -353,6 +353,12 @@ def shipped_policies() -> Path:
     return Path(str(files("clothlift.assets") / "policies"))
 
 
+def shipped_policy_file(task_name: str, obs_mode: str) -> Path:
+    """Where the learned policy of task ``task_name`` (`cloth_env.tasks.TaskSpec.name`) on ``obs_mode`` is
+    shipped: ``clothlift.assets/policies/{task_name}_{obs_mode}.zip`` (it may not exist)."""
+    return shipped_policies() / f"{task_name}_{obs_mode}.zip"
+
+
 def learned_policy_path(env: gym.Env) -> Path:
     """The shipped learned policy of ``env``'s task and observation mode, ``clothlift.assets/policies/
     {task}_{obs_mode}.zip``; FileNotFoundError naming the ones shipped and how to make one otherwise."""
@@ -361,7 +367,7 @@ def learned_policy_path(env: gym.Env) -> Path:
     if task is None:
         raise ValueError(f"no learned policy for {type(unwrapped).__name__}: it is not a registered task")
     shipped = shipped_policies()
-    path = shipped / f"{task.name}_{unwrapped.obs_mode}.zip"
+    path = shipped_policy_file(task.name, unwrapped.obs_mode)
     if not path.is_file():
         have = sorted(p.stem for p in shipped.glob("*.zip")) if shipped.is_dir() else []
         raise FileNotFoundError(f"no learned policy is shipped for {task.id} on {unwrapped.obs_mode} (shipped: "

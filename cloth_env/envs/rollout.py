@@ -66,10 +66,10 @@ def run_settings(env_id: str, policy: str, obs_mode: str, seed: int, env_kwargs:
     if policy not in ("random", "scripted"):
         import hashlib
 
-        from cloth_env.envs.policies import shipped_policies
+        from cloth_env.envs.policies import shipped_policy_file
         from cloth_env.tasks import task_spec
 
-        path = shipped_policies() / f"{task_spec(env_id).name}_{obs_mode}.zip" if policy == "learned" else Path(policy)
+        path = shipped_policy_file(task_spec(env_id).name, obs_mode) if policy == "learned" else Path(policy)
         if path.is_file():
             settings["policy_sha256"] = hashlib.sha256(_policy_weights(path)).hexdigest()
     if obs_mode == "mesh_estimated":
