@@ -243,11 +243,11 @@ def finetune_policy(config: FinetuneConfig, progress: bool = True) -> dict[str, 
                 [np.full(len(e["pick"]), a, np.float32) for e, a in zip(episodes, advantage, strict=True)]))
             choice = {k: batch[k] for k in ("pick", "place", "offset")}
             obs = batch["observations"]
-            with torch.no_grad():
-                old_logp, _ = log_prob_and_kl(actor, reference, obs, choice, config.temperature, config.offset_std)
             actor.train()
-            for _ in range(config.epochs):
+            for epoch in range(config.epochs):
                 logp, kl = log_prob_and_kl(actor, reference, obs, choice, config.temperature, config.offset_std)
+                if epoch == 0:  # the weights that drew the episodes
+                    old_logp = logp.detach()
                 ratio = (logp - old_logp).exp()
                 surrogate = torch.minimum(ratio * steps_advantage,
                                           ratio.clamp(1 - config.clip, 1 + config.clip) * steps_advantage)
